@@ -1,0 +1,134 @@
+"""The ``swarm`` command.
+
+Parses the command line, imports the subcommand's module lazily and runs it.
+Every :class:`swarm.errors.SwarmError` (and a bad flag) ends as one line on
+stderr and exit code 2; no traceback reaches a user.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from swarm.errors import InputError, SwarmError
+
+__all__ = ["main"]
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"swarm: error: {message}\n")
+
+
+def _pair(text: str, what: str, kind: type) -> tuple[Any, Any]:
+    parts = text.split(",")
+    if len(parts) != 2:
+        raise InputError(f"{what} must be two comma-separated numbers, got {text!r}")
+    try:
+        return kind(parts[0]), kind(parts[1])
+    except ValueError:
+        raise InputError(f"{what} must be two comma-separated numbers, got {text!r}") from None
+
+
+def _map_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--map", default=None, help="flood map GeoTIFF (default: the bundled Florence window)"
+    )
+    p.add_argument(
+        "--layout", default="auto", choices=["auto", "gfd", "sen1floods11", "masks", "mcdwd"]
+    )
+    p.add_argument(
+        "--alpha", type=float, default=0.9, help="flooded weight of eq. 1 (cost 1 - alpha)"
+    )
+    p.add_argument(
+        "--beta", type=float, default=0.3, help="watercourse weight of eq. 1 (cost 1 - beta)"
+    )
+    p.add_argument(
+        "--nodata", choices=["dry", "forbidden"], default="dry", help="how no-data cells count"
+    )
+    p.add_argument("--footprint", type=int, default=1, help="camera footprint side, cells")
+    p.add_argument(
+        "--mode", choices=["accurate", "fast"], default="accurate", help="Eikonal solver mode"
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="swarm", description="floodswarm: UAV swarm flood sensing")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    plan = sub.add_parser("plan", help="plan UAV routes")
+    plan_sub = plan.add_subparsers(dest="what", required=True, parser_class=_Parser)
+    cov = plan_sub.add_parser("coverage", help="continuous-TSP coverage route over a flood map")
+    _map_args(cov)
+    cov.add_argument("--k", type=int, default=10, help="random flooded checkpoints")
+    cov.add_argument("--seed", type=int, default=0)
+    g = cov.add_mutually_exclusive_group()
+    g.add_argument("--start", default=None, help="departure point LON,LAT (WGS84 degrees)")
+    g.add_argument("--start-cell", default=None, help="departure cell ROW,COL")
+    cov.add_argument("--altitude", type=float, default=60.0, help="flight altitude over home, m")
+    cov.add_argument(
+        "--budget-km", type=float, default=None, help="distance budget: orienteering form"
+    )
+    cov.add_argument(
+        "--uavs", type=int, default=1, help="split the checkpoints into N min-max tours"
+    )
+    cov.add_argument("--out", default="out/coverage", help="output folder")
+
+    exp = sub.add_parser("experiment", help="reproduce the papers' experiments")
+    exp_sub = exp.add_subparsers(dest="what", required=True, parser_class=_Parser)
+    ecov = exp_sub.add_parser("coverage", help="Tables 1-2 of the coverage paper")
+    _map_args(ecov)
+    ecov.add_argument("--k", type=int, nargs="+", default=[3, 10, 20, 50])
+    ecov.add_argument("--seeds", type=int, default=20)
+    ecov.add_argument(
+        "--budget", action="store_true", help="also run budgeted coverage at the K=10 distance"
+    )
+    ecov.add_argument("--out", default=None, help="folder for table.md, results.json and a PNG")
+    ecov.add_argument("--no-progress", action="store_true")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the console script; returns the exit code."""
+    parser = _build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "plan" and args.what == "coverage":
+            from swarm.routing import cli_coverage
+
+            result = cli_coverage.run_plan(args)
+        elif args.command == "experiment" and args.what == "coverage":
+            from swarm.routing import experiment
+
+            result = experiment.run_cli(args)
+        else:  # pragma: no cover - argparse requires a known subcommand
+            parser.error("unknown command")
+            return 2
+    except SwarmError as exc:
+        print(f"swarm: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("swarm: interrupted", file=sys.stderr)
+        return 130
+    if args.json:
+        json.dump(result, sys.stdout)
+        sys.stdout.write("\n")
+    return 0
+
+
+def load_map_arg(path: str | None, layout: str) -> Any:
+    """The flood map of ``--map`` (bundled when None)."""
+    from swarm.geodesic.maps import load_bundled_map, load_flood_map
+
+    if path is None:
+        return load_bundled_map()
+    return load_flood_map(Path(path), layout=layout)  # type: ignore[arg-type]
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,21 @@
+"""Flood maps, cost maps (eq. 1), the fast-sweeping Eikonal solver and geodesic paths."""
+
+from swarm.geodesic.cost import ClassCosts, build_cost_map
+from swarm.geodesic.eikonal import EikonalResult, solve_eikonal
+from swarm.geodesic.maps import FloodMap, load_bundled_map, load_flood_map, write_two_mask_geotiff
+from swarm.geodesic.paths import GeodesicPath, geodesic_path, path_cost, straight_path
+
+__all__ = [
+    "ClassCosts",
+    "EikonalResult",
+    "FloodMap",
+    "GeodesicPath",
+    "build_cost_map",
+    "geodesic_path",
+    "load_bundled_map",
+    "load_flood_map",
+    "path_cost",
+    "solve_eikonal",
+    "straight_path",
+    "write_two_mask_geotiff",
+]

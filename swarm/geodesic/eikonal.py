@@ -1,0 +1,172 @@
+"""Fast-sweeping Eikonal solver: geodesic cost fields from point sources.
+
+Solves ``|grad u| = s(x)``, ``u(x0) = 0`` on a raster of cell centres, where
+``s`` is the cost per metre (slowness) of each cell and ``inf`` marks
+forbidden cells. ``u`` is the least cost of a path from the source to each
+cell centre (cost units x metres); unreachable and forbidden cells are
+``inf``.
+
+Two modes (see :mod:`swarm.geodesic._kernels` for the numerics):
+
+``"fast"``
+    Plain first-order Godunov fast sweeping (Zhao 2005), the scheme the
+    coverage paper uses.
+``"accurate"`` (default)
+    Exact initialisation around the source, link-averaged slowness across cost
+    interfaces and second-order one-sided stencils inside uniform regions.
+
+Many sources are solved at once in parallel threads (one source per thread).
+Anisotropic costs: the local update is one numba function per mode
+(``_update_plain``/``_update_link``); a direction-dependent cost plugs in as a
+further mode with its own local solver and the same sweeping driver.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from swarm.errors import GeodesicError, InputError
+from swarm.geodesic import _kernels
+
+__all__ = ["EikonalResult", "Mode", "solve_eikonal"]
+
+Mode = Literal["fast", "accurate"]
+
+
+@dataclass(frozen=True)
+class EikonalResult:
+    """Cost fields and convergence figures.
+
+    Attributes
+    ----------
+    u : ndarray, shape (n_sources, rows, cols), float64
+        Geodesic cost from each source to each cell centre (cost x metres);
+        ``inf`` where unreachable or forbidden.
+    sources : ndarray, shape (n_sources, 2)
+        Source positions as continuous (row, col) cell indices.
+    rounds : ndarray, shape (n_sources,), float
+        Sweeps done divided by 4 (one round = the four sweep orderings).
+    converged : ndarray, shape (n_sources,), bool
+        True when the last sweep changed no cell by more than the tolerance.
+    residual : ndarray, shape (n_sources,)
+        Largest change of any cell in the last sweep (cost x metres); 0 when
+        converged.
+    updates : ndarray, shape (n_sources,), int
+        Local updates computed (work measure).
+    spacing : tuple of float
+        (hx, hy): metres between columns and between rows.
+    mode : str
+    """
+
+    u: NDArray[np.float64]
+    sources: NDArray[np.float64]
+    rounds: NDArray[np.float64]
+    converged: NDArray[np.bool_]
+    residual: NDArray[np.float64]
+    updates: NDArray[np.int64]
+    spacing: tuple[float, float]
+    mode: str
+
+
+def _check_cost(cost: ArrayLike) -> NDArray[np.float64]:
+    s = np.ascontiguousarray(cost, dtype=np.float64)
+    if s.ndim != 2:
+        raise InputError(f"cost map must be 2-D, got shape {s.shape}")
+    if s.shape[0] < 2 or s.shape[1] < 2:
+        raise InputError(f"cost map must be at least 2x2 cells, got {s.shape}")
+    if np.isnan(s).any():
+        raise InputError("cost map contains NaN; mark forbidden cells with inf")
+    if (s <= 0).any():
+        raise InputError("cost map must be > 0 everywhere (inf = forbidden)")
+    return s
+
+
+def solve_eikonal(
+    cost: ArrayLike,
+    sources: ArrayLike,
+    *,
+    spacing: tuple[float, float] = (1.0, 1.0),
+    mode: Mode = "accurate",
+    init_radius_cells: float = 5.0,
+    max_rounds: int = 2000,
+    tol: float = 1e-9,
+) -> EikonalResult:
+    """Geodesic cost fields from point sources by fast sweeping.
+
+    Parameters
+    ----------
+    cost : array_like, shape (rows, cols)
+        Cost per metre of each cell, > 0; ``inf`` = forbidden.
+    sources : array_like, shape (n, 2) or (2,)
+        Source positions as (row, col) continuous cell indices (integer =
+        cell centre). Must lie inside the grid, on a permitted cell.
+    spacing : (hx, hy)
+        Metres between column centres and between row centres.
+    mode : {"accurate", "fast"}
+    init_radius_cells : float
+        Radius (cells) of the exact initialisation disc in ``"accurate"`` mode,
+        used when the disc has uniform cost.
+    max_rounds : int
+        Upper bound on rounds of four sweeps.
+    tol : float
+        Relative change below which a cell counts as unchanged.
+
+    Returns
+    -------
+    EikonalResult
+
+    Raises
+    ------
+    InputError
+        Bad cost map, spacing or source.
+    GeodesicError
+        A source did not converge within ``max_rounds``.
+    """
+    s = _check_cost(cost)
+    src = np.atleast_2d(np.asarray(sources, dtype=np.float64))
+    if src.ndim != 2 or src.shape[1] != 2 or src.shape[0] < 1:
+        raise InputError(f"sources must have shape (n, 2), got {np.shape(sources)}")
+    hx, hy = (float(spacing[0]), float(spacing[1]))
+    if not (hx > 0 and hy > 0 and np.isfinite(hx) and np.isfinite(hy)):
+        raise InputError(f"spacing must be two positive finite numbers, got {spacing}")
+    if mode not in ("fast", "accurate"):
+        raise InputError(f"mode must be 'fast' or 'accurate', got {mode!r}")
+    ny, nx = s.shape
+    for k, (r, c) in enumerate(src):
+        if not (0.0 <= r <= ny - 1 and 0.0 <= c <= nx - 1):
+            raise InputError(f"source {k} at (row {r:g}, col {c:g}) is outside the {ny}x{nx} grid")
+        if not np.isfinite(s[int(round(r)), int(round(c))]):
+            raise InputError(f"source {k} at (row {r:g}, col {c:g}) is on a forbidden cell")
+    accurate = mode == "accurate"
+    radius = (init_radius_cells if accurate else 0.0) * min(hx, hy)
+    xy = np.ascontiguousarray(np.column_stack([src[:, 1] * hx, src[:, 0] * hy]))
+    out = np.empty((src.shape[0], ny, nx), dtype=np.float64)
+    stats = np.zeros((src.shape[0], 4), dtype=np.float64)
+    max_sweeps = int(4 * max_rounds)
+    if src.shape[0] == 1:
+        _kernels.solve_one(
+            s, hx, hy, xy[0, 0], xy[0, 1], accurate, radius, max_sweeps, tol, out[0], stats[0]
+        )
+    else:
+        _kernels.solve_many(s, hx, hy, xy, accurate, radius, max_sweeps, tol, out, stats)
+    converged = stats[:, 1] > 0.5
+    if not converged.all():
+        bad = int(np.flatnonzero(~converged)[0])
+        raise GeodesicError(
+            f"fast sweeping did not converge for source {bad} within {max_rounds} rounds "
+            f"(last change {stats[bad, 2]:.3g})"
+        )
+    return EikonalResult(
+        u=out,
+        sources=src,
+        rounds=stats[:, 0] / 4.0,
+        converged=converged,
+        residual=stats[:, 2],
+        updates=stats[:, 3].astype(np.int64),
+        spacing=(hx, hy),
+        mode=mode,
+    )

@@ -1,0 +1,177 @@
+"""``swarm plan coverage``: plan, print a table, write the artifacts."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swarm.errors import InputError
+
+__all__ = ["run_plan"]
+
+
+def _start_cell(args: argparse.Namespace, fmap: Any) -> tuple[int, int] | None:
+    from swarm.cli import _pair
+
+    rows, cols = fmap.shape
+    if args.start_cell is not None:
+        r, c = _pair(args.start_cell, "--start-cell", int)
+        return int(r), int(c)
+    if args.start is not None:
+        lon, lat = _pair(args.start, "--start", float)
+        rr, cc = fmap.from_lonlat(np.array([lon]), np.array([lat]))
+        r, c = int(np.floor(rr[0] + 0.5)), int(np.floor(cc[0] + 0.5))
+        if not (0 <= r < rows and 0 <= c < cols):
+            raise InputError(f"--start {lon},{lat} is outside the map")
+        return r, c
+    return None
+
+
+def _table(rows: list[tuple[str, ...]]) -> str:
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = [
+        "  ".join(
+            v.rjust(w) if i else v.ljust(w) for i, (v, w) in enumerate(zip(r, widths, strict=True))
+        )
+        for r in rows
+    ]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def run_plan(args: argparse.Namespace) -> dict[str, Any]:
+    """Run the command; returns the JSON summary."""
+    from swarm.cli import load_map_arg
+    from swarm.geodesic.cost import ClassCosts
+    from swarm.routing.coverage import plan_coverage
+    from swarm.routing.outputs import write_artifacts
+
+    t_start = time.perf_counter()
+    if args.k < 1:
+        raise InputError(f"--k must be >= 1, got {args.k}")
+    if args.footprint < 1:
+        raise InputError(f"--footprint must be >= 1 cell, got {args.footprint}")
+    if args.budget_km is not None and not args.budget_km > 0:
+        raise InputError(f"--budget-km must be > 0, got {args.budget_km}")
+    if args.uavs < 1:
+        raise InputError(f"--uavs must be >= 1, got {args.uavs}")
+    if not np.isfinite(args.altitude) or args.altitude <= 0:
+        raise InputError(f"--altitude must be > 0 m, got {args.altitude}")
+    costs = ClassCosts.from_weights(args.alpha, args.beta, nodata=args.nodata)
+    fmap = load_map_arg(args.map, args.layout)
+    start = _start_cell(args, fmap)
+    plan = plan_coverage(
+        fmap,
+        k=args.k,
+        seed=args.seed,
+        start=start,
+        costs=costs,
+        footprint=args.footprint,
+        mode=args.mode,
+    )
+    cont, disc = plan.continuous, plan.discrete
+    lon, lat = fmap.to_lonlat(plan.points[:, 0].astype(float), plan.points[:, 1].astype(float))
+    result: dict[str, Any] = {
+        "map": fmap.source,
+        "k": int(len(plan.points) - 1),
+        "seed": args.seed,
+        "start": {
+            "row": int(plan.points[0, 0]),
+            "col": int(plan.points[0, 1]),
+            "lon": float(lon[0]),
+            "lat": float(lat[0]),
+        },
+        "cell_size_m": [float(v) for v in fmap.cell_size_m],
+        "n_flooded": fmap.n_flooded,
+        "continuous": cont.summary(),
+        "discrete": disc.summary(),
+        "tour": [int(v) for v in cont.order],
+        "optimal": bool(cont.tsp.optimal),
+        "coverage_ratio": cont.coverage_pct / disc.coverage_pct if disc.coverage_pct > 0 else None,
+        "distance_ratio": cont.distance_m / disc.distance_m if disc.distance_m > 0 else None,
+        "eikonal_s": round(plan.eikonal_s, 3),
+        "eikonal_rounds_max": float(plan.eikonal_rounds.max()),
+    }
+    tracks = {"continuous": cont.polyline, "discrete": disc.polyline}
+    missions = {"route": cont.polyline}
+    plot: dict[str, Any] = {
+        f"continuous TSP (geodesic): {cont.coverage_pct:.1f} % flooded, {cont.distance_cells:.0f} cells": cont.polyline,
+        f"discrete TSP (straight): {disc.coverage_pct:.1f} % flooded, {disc.distance_cells:.0f} cells": disc.polyline,
+    }
+    if args.budget_km is not None:
+        from swarm.routing.budgeted import plan_budgeted
+
+        b = plan_budgeted(
+            plan, budget_m=args.budget_km * 1000.0, seed=args.seed, footprint=args.footprint
+        )
+        result["budgeted"] = b.summary()
+        tracks["budgeted"] = b.polyline
+        missions["budgeted"] = b.polyline
+        plot[f"budgeted {args.budget_km:g} km: {b.coverage_pct:.1f} % flooded"] = b.polyline
+    if args.uavs > 1:
+        from swarm.routing.fleet import plan_fleet
+
+        fl = plan_fleet(plan, n_uavs=args.uavs, seed=args.seed, footprint=args.footprint)
+        result["uavs"] = fl.summary()
+        polys = []
+        for i, route in enumerate(fl.polylines):
+            tracks[f"uav{i + 1}"] = route
+            missions[f"uav{i + 1}"] = route
+            polys.append(route)
+        plot[f"{args.uavs} UAVs, min-max: longest {fl.makespan_m / 1000:.1f} km"] = polys
+    out = Path(args.out)
+    files = write_artifacts(
+        out,
+        fmap,
+        tracks=tracks,
+        mission_tracks=missions,
+        points=plan.points,
+        metrics=result,
+        plot=plot,
+        altitude_m=args.altitude,
+        title=f"{Path(fmap.source).name}: K={result['k']}, seed {args.seed}",
+    )
+    result["out"] = str(out)
+    result["files"] = files
+    result["wall_s"] = round(time.perf_counter() - t_start, 3)
+    if not args.json:
+        rows = [
+            ("route", "flooded covered %", "cells", "distance (cells)", "distance (km)", "TSP"),
+            *[
+                (
+                    r.method,
+                    f"{r.coverage_pct:.2f}",
+                    str(r.covered_flooded),
+                    f"{r.distance_cells:.1f}",
+                    f"{r.distance_m / 1000:.2f}",
+                    "optimal" if r.tsp.optimal else f"gap <= {100 * r.tsp.gap:.2f} %",
+                )
+                for r in (cont, disc)
+            ],
+        ]
+        print(
+            f"map {fmap.source}: {fmap.shape[0]}x{fmap.shape[1]} cells, {fmap.n_flooded} flooded; K={result['k']}"
+        )
+        print(_table(rows))
+        if result["coverage_ratio"] is not None:
+            print(
+                f"continuous / discrete: {result['coverage_ratio']:.2f}x the flooded cells "
+                f"at {result['distance_ratio']:.2f}x the distance"
+            )
+        if "budgeted" in result:
+            bs = result["budgeted"]
+            print(
+                f"budgeted ({args.budget_km:g} km): {bs['coverage_pct']:.2f} % flooded, {bs['distance_m'] / 1000:.2f} km, {bs['checkpoints']} checkpoints"
+            )
+        if "uavs" in result:
+            us = result["uavs"]
+            print(
+                f"{args.uavs} UAVs: longest tour {us['makespan_m'] / 1000:.2f} km, total {us['total_m'] / 1000:.2f} km"
+            )
+        print(f"wrote {', '.join(files)} to {out}/", file=sys.stdout)
+    return result

@@ -1,0 +1,240 @@
+"""``swarm experiment coverage``: Tables 1-2 of the coverage paper, and more.
+
+For every seed, K random flooded checkpoints (nested draws: the K = 3 set is
+the first 3 of the K = 50 set, so one set of cost fields per seed serves every
+K, each set still a uniform random draw) and the map-centre departure cell;
+both methods per K; medians and inter-quartile ranges over seeds of the
+flooded coverage (%) and the distance (cells). Also:
+
+- coverage at matched distance: the continuous route at K = 10 against the
+  discrete one at K = 20 (the issue's pairing), and against the discrete
+  coverage interpolated at the continuous route's median distance;
+- with ``--budget``: budgeted coverage (orienteering) at each seed's K = 10
+  continuous distance, over the seed's 50 checkpoints as candidates.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swarm.errors import InputError
+
+__all__ = ["run_cli", "run_experiment"]
+
+
+def _stats(v: list[float]) -> dict[str, float]:
+    a = np.asarray(v, dtype=float)
+    q1, med, q3 = np.percentile(a, [25, 50, 75])
+    return {"median": float(med), "q1": float(q1), "q3": float(q3)}
+
+
+def run_experiment(
+    fmap: Any,
+    ks: list[int],
+    seeds: int,
+    *,
+    costs: Any = None,
+    footprint: int = 1,
+    mode: str = "accurate",
+    budget: bool = False,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Run the experiment; returns the JSON-able results."""
+    from tqdm import tqdm
+
+    from swarm.geodesic.cost import build_cost_map
+    from swarm.geodesic.eikonal import solve_eikonal
+    from swarm.routing.budgeted import plan_budgeted
+    from swarm.routing.coverage import plan_from_fields, sample_checkpoints
+
+    if not ks or min(ks) < 1:
+        raise InputError(f"--k values must be >= 1, got {ks}")
+    if seeds < 1:
+        raise InputError(f"--seeds must be >= 1, got {seeds}")
+    kmax = max(ks)
+    cost = build_cost_map(fmap.flooded, fmap.water, fmap.nodata, costs)
+    rows, cols = fmap.shape
+    start = (rows // 2, cols // 2)
+    if not np.isfinite(cost[start]):
+        raise InputError(f"the map centre (row {start[0]}, col {start[1]}) is forbidden ground")
+    spacing = (float(fmap.cell_size_m[0]), float(fmap.cell_size_m[1]))
+    per: dict[int, dict[str, list[float]]] = {
+        k: {"cont_cov": [], "cont_dist": [], "disc_cov": [], "disc_dist": [], "optimal": []}
+        for k in ks
+    }
+    budget_rows: list[dict[str, float]] = []
+    t0 = time.perf_counter()
+    bar = tqdm(total=seeds, desc="seeds", disable=not progress, unit="seed")
+    for seed in range(seeds):
+        cps = sample_checkpoints(fmap, kmax, seed=seed, exclude=[start])
+        pts = np.vstack([[start], cps]).astype(np.int64)
+        u = solve_eikonal(cost, pts.astype(np.float64), spacing=spacing, mode=mode).u  # type: ignore[arg-type]
+        for k in ks:
+            plan = plan_from_fields(
+                fmap, cost, pts[: k + 1], u[: k + 1], spacing, footprint=footprint, seed=seed
+            )
+            r = per[k]
+            r["cont_cov"].append(plan.continuous.coverage_pct)
+            r["cont_dist"].append(plan.continuous.distance_cells)
+            r["disc_cov"].append(plan.discrete.coverage_pct)
+            r["disc_dist"].append(plan.discrete.distance_cells)
+            r["optimal"].append(float(plan.continuous.tsp.optimal and plan.discrete.tsp.optimal))
+            if budget and k == 10:
+                full = plan_from_fields(fmap, cost, pts, u, spacing, footprint=footprint, seed=seed)
+                b = plan_budgeted(
+                    full,
+                    budget_m=plan.continuous.distance_m,
+                    seed=seed,
+                    footprint=footprint,
+                    n_candidates=0,
+                )
+                budget_rows.append(
+                    {
+                        "seed": seed,
+                        "budget_cells": plan.continuous.distance_cells,
+                        "fixed_k10_cov": plan.continuous.coverage_pct,
+                        "budgeted_cov": b.coverage_pct,
+                        "budgeted_dist": b.distance_cells,
+                        "budgeted_checkpoints": len(b.order) - 1,
+                    }
+                )
+        bar.update(1)
+    bar.close()
+    table = []
+    for k in ks:
+        r = per[k]
+        cc, dc = _stats(r["cont_cov"]), _stats(r["disc_cov"])
+        cd, dd = _stats(r["cont_dist"]), _stats(r["disc_dist"])
+        table.append(
+            {
+                "k": k,
+                "initial_pct": 100.0 * k / max(fmap.n_flooded, 1),
+                "continuous": {"coverage_pct": cc, "distance_cells": cd},
+                "discrete": {"coverage_pct": dc, "distance_cells": dd},
+                "coverage_ratio": cc["median"] / dc["median"] if dc["median"] > 0 else None,
+                "distance_ratio": cd["median"] / dd["median"] if dd["median"] > 0 else None,
+                "all_optimal": bool(all(r["optimal"])),
+            }
+        )
+    out: dict[str, Any] = {
+        "map": fmap.source,
+        "seeds": seeds,
+        "k": ks,
+        "n_flooded": fmap.n_flooded,
+        "table": table,
+        "wall_s": round(time.perf_counter() - t0, 2),
+    }
+    by_k = {row["k"]: row for row in table}
+    if 10 in by_k and 20 in by_k:
+        c10 = by_k[10]["continuous"]
+        d20 = by_k[20]["discrete"]
+        out["matched_k10_vs_k20"] = {
+            "coverage_ratio": c10["coverage_pct"]["median"] / d20["coverage_pct"]["median"],
+            "distance_ratio": c10["distance_cells"]["median"] / d20["distance_cells"]["median"],
+        }
+    dd_med = np.array([row["discrete"]["distance_cells"]["median"] for row in table])
+    dc_med = np.array([row["discrete"]["coverage_pct"]["median"] for row in table])
+    order = np.argsort(dd_med)
+    matched = []
+    for row in table:
+        d = row["continuous"]["distance_cells"]["median"]
+        if len(table) >= 2 and dd_med.min() <= d <= dd_med.max():
+            disc_at = float(np.interp(d, dd_med[order], dc_med[order]))
+            matched.append(
+                {
+                    "k": row["k"],
+                    "distance_cells": d,
+                    "ratio": row["continuous"]["coverage_pct"]["median"] / disc_at,
+                }
+            )
+    out["matched_interpolated"] = matched
+    if budget_rows:
+        fixed = _stats([b["fixed_k10_cov"] for b in budget_rows])
+        bud = _stats([b["budgeted_cov"] for b in budget_rows])
+        out["budgeted"] = {
+            "rows": budget_rows,
+            "fixed_k10_coverage_pct": fixed,
+            "budgeted_coverage_pct": bud,
+            "ratio_of_medians": bud["median"] / fixed["median"] if fixed["median"] > 0 else None,
+            "median_of_ratios": float(
+                np.median([b["budgeted_cov"] / b["fixed_k10_cov"] for b in budget_rows])
+            ),
+        }
+    return out
+
+
+def markdown_table(res: dict[str, Any]) -> str:
+    """Tables 1-2 as one markdown table (median [q1, q3] over seeds)."""
+
+    def f(s: dict[str, float], nd: int) -> str:
+        return f"{s['median']:.{nd}f} [{s['q1']:.{nd}f}, {s['q3']:.{nd}f}]"
+
+    lines = [
+        f"Map `{Path(res['map']).name}`, {res['n_flooded']} flooded cells, {res['seeds']} seeds; median [IQR].",
+        "",
+        "| K | initial % | covered % continuous | covered % discrete | ratio | distance continuous (cells) | distance discrete (cells) | ratio |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for row in res["table"]:
+        cr = row["coverage_ratio"]
+        lines.append(
+            f"| {row['k']} | {row['initial_pct']:.2f} | {f(row['continuous']['coverage_pct'], 2)} | "
+            f"{f(row['discrete']['coverage_pct'], 2)} | {cr:.2f}x | {f(row['continuous']['distance_cells'], 0)} | "
+            f"{f(row['discrete']['distance_cells'], 0)} | {row['distance_ratio']:.2f}x |"
+            if cr is not None
+            else f"| {row['k']} | - | - | - | - | - | - | - |"
+        )
+    if "matched_k10_vs_k20" in res:
+        m = res["matched_k10_vs_k20"]
+        lines += [
+            "",
+            f"Matched distance, continuous K=10 vs discrete K=20: {m['coverage_ratio']:.2f}x the coverage at {m['distance_ratio']:.2f}x the distance.",
+        ]
+    if "budgeted" in res:
+        b = res["budgeted"]
+        lines += [
+            "",
+            f"Budgeted coverage at each seed's K=10 continuous distance: median {b['budgeted_coverage_pct']['median']:.2f} % "
+            f"vs {b['fixed_k10_coverage_pct']['median']:.2f} % for the fixed-K route ({b['ratio_of_medians']:.2f}x; median of per-seed ratios {b['median_of_ratios']:.2f}x).",
+        ]
+    return "\n".join(lines) + "\n"
+
+
+def run_cli(args: argparse.Namespace) -> dict[str, Any]:
+    """``swarm experiment coverage``."""
+    from swarm.cli import load_map_arg
+    from swarm.geodesic.cost import ClassCosts
+
+    if args.footprint < 1:
+        raise InputError(f"--footprint must be >= 1 cell, got {args.footprint}")
+    costs = ClassCosts.from_weights(args.alpha, args.beta, nodata=args.nodata)
+    fmap = load_map_arg(args.map, args.layout)
+    if max(args.k) > fmap.n_flooded:
+        raise InputError(
+            f"K={max(args.k)} is larger than the {fmap.n_flooded} flooded cells of the map"
+        )
+    res = run_experiment(
+        fmap,
+        sorted(set(args.k)),
+        args.seeds,
+        costs=costs,
+        footprint=args.footprint,
+        mode=args.mode,
+        budget=args.budget,
+        progress=not args.no_progress and not args.json,
+    )
+    md = markdown_table(res)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "table.md").write_text(md)
+        (out / "results.json").write_text(json.dumps(res, indent=2) + "\n")
+    if not args.json:
+        print(md, end="")
+    return res
