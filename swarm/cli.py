@@ -93,10 +93,28 @@ def _build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _join_negative_pairs(argv: Sequence[str]) -> list[str]:
+    """``--start -78.1,34.5`` -> ``--start=-78.1,34.5``.
+
+    argparse takes a value starting with ``-`` for a flag unless it looks like
+    one negative number; a western longitude pair does not.
+    """
+    out: list[str] = []
+    it = iter(range(len(argv)))
+    for i in it:
+        a = argv[i]
+        if a in ("--start", "--start-cell") and i + 1 < len(argv) and argv[i + 1].startswith("-"):
+            out.append(f"{a}={argv[i + 1]}")
+            next(it, None)
+        else:
+            out.append(a)
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script; returns the exit code."""
     parser = _build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_join_negative_pairs(sys.argv[1:] if argv is None else argv))
     try:
         if args.command == "plan" and args.what == "coverage":
             from swarm.routing import cli_coverage

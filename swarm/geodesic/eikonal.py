@@ -139,7 +139,7 @@ def solve_eikonal(
     for k, (r, c) in enumerate(src):
         if not (0.0 <= r <= ny - 1 and 0.0 <= c <= nx - 1):
             raise InputError(f"source {k} at (row {r:g}, col {c:g}) is outside the {ny}x{nx} grid")
-        if not np.isfinite(s[int(round(r)), int(round(c))]):
+        if not np.isfinite(s[round(r), round(c)]):
             raise InputError(f"source {k} at (row {r:g}, col {c:g}) is on a forbidden cell")
     accurate = mode == "accurate"
     radius = (init_radius_cells if accurate else 0.0) * min(hx, hy)

@@ -103,7 +103,7 @@ def geodesic_path(
     rs, cs = (float(v) for v in np.asarray(source, dtype=np.float64))
     if not (0.0 <= r0 <= ny - 1 and 0.0 <= c0 <= nx - 1):
         raise InputError(f"path start (row {r0:g}, col {c0:g}) is outside the {ny}x{nx} grid")
-    if not np.isfinite(uu[int(round(r0)), int(round(c0))]):
+    if not np.isfinite(uu[round(r0), round(c0)]):
         raise InputError(f"path start (row {r0:g}, col {c0:g}) is not reachable from the source")
     hx, hy = float(spacing[0]), float(spacing[1])
     max_points = int(8 * (ny + nx) / step_cells) + 16

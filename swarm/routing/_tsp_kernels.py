@@ -26,10 +26,13 @@ import numpy as np
 from numba import njit
 
 __all__ = [
+    "best_minmax_move",
     "held_karp_bound",
+    "held_karp_tour",
     "ils_run",
     "local_search_all",
     "min_cut_phases",
+    "minmax_partition",
     "minmax_split",
     "nearest_neighbour_tour",
     "one_tree_keep",
@@ -57,7 +60,7 @@ def _next_u64(state: np.ndarray) -> np.uint64:
 @njit(cache=True)
 def _randint(state: np.ndarray, k: int) -> int:
     """Uniform integer in ``[0, k)``."""
-    return np.int64(_next_u64(state) % np.uint64(k))
+    return int(_next_u64(state) % np.uint64(k))
 
 
 @njit(cache=True)
@@ -897,3 +900,214 @@ def min_cut_phases(w: np.ndarray, cuts: np.ndarray, values: np.ndarray) -> int:
             if group[v] == last:
                 group[v] = prev
     return n - 1
+
+
+@njit(cache=True)
+def held_karp_tour(dist: np.ndarray, nodes: np.ndarray, out: np.ndarray, *, depot: int) -> float:
+    """Optimal closed tour from ``depot`` through all of ``nodes`` (m <= 16) by DP.
+
+    Parameters
+    ----------
+    dist : (n, n) float64 cost matrix.
+    nodes : (m,) int64 nodes to visit (depot excluded), m >= 1.
+    out : (m,) int64 output; the visiting order after the depot.
+    depot : start and end node.
+
+    Returns
+    -------
+    float
+        Length of the tour, in cost units.
+    """
+    m = nodes.shape[0]
+    full = 1 << m
+    g = np.full((full, m), np.inf)
+    par = np.full((full, m), -1, dtype=np.int64)
+    for k in range(m):
+        g[1 << k, k] = dist[depot, nodes[k]]
+    for s in range(1, full):
+        for k in range(m):
+            if not (s >> k) & 1 or g[s, k] == np.inf:
+                continue
+            for q in range(m):
+                if (s >> q) & 1:
+                    continue
+                t = s | (1 << q)
+                v = g[s, k] + dist[nodes[k], nodes[q]]
+                if v < g[t, q]:
+                    g[t, q] = v
+                    par[t, q] = k
+    best = np.inf
+    last = 0
+    for k in range(m):
+        v = g[full - 1, k] + dist[nodes[k], depot]
+        if v < best:
+            best = v
+            last = k
+    s = full - 1
+    for idx in range(m - 1, -1, -1):
+        out[idx] = nodes[last]
+        prev = par[s, last]
+        s &= ~(1 << last)
+        last = prev
+    return best
+
+
+@njit(cache=True)
+def minmax_partition(cost: np.ndarray, choice: np.ndarray, *, n_routes: int) -> float:
+    """Partition of ``m`` customers into at most ``n_routes`` routes minimising the
+    longest route, given the closed-tour cost of every subset (DP over subsets).
+
+    Parameters
+    ----------
+    cost : (2**m,) float64 optimal closed-tour cost of each customer subset.
+    choice : (n_routes + 1, 2**m) int64 output; ``choice[k, S]`` is the route
+        (bitmask) taken by the k-th vehicle for customer set ``S``, 0 if idle.
+    n_routes : number of vehicles (>= 1).
+
+    Returns
+    -------
+    float
+        Optimal makespan, in cost units.
+    """
+    full = cost.shape[0]
+    h_prev = np.full(full, np.inf)
+    h_prev[0] = 0.0
+    h = np.empty(full)
+    for k in range(1, n_routes + 1):
+        for s in range(full):
+            best = h_prev[s]
+            arg = 0
+            if s:
+                low = s & (-s)
+                rest = s ^ low
+                # Submasks t of s that contain the lowest element of s.
+                sub = rest
+                while True:
+                    t = sub | low
+                    v = cost[t]
+                    w = h_prev[s ^ t]
+                    if w > v:
+                        v = w
+                    if v < best:
+                        best = v
+                        arg = t
+                    if sub == 0:
+                        break
+                    sub = (sub - 1) & rest
+            h[s] = best
+            choice[k, s] = arg
+        h_prev[:] = h
+    return h_prev[full - 1]
+
+
+@njit(cache=True)
+def _best_insert(
+    dist: np.ndarray, row: np.ndarray, cnt: int, skip: int, u: int, depot: int
+) -> tuple[float, int]:
+    """Cheapest insertion of ``u`` into route ``row[:cnt]`` without its element ``skip``.
+
+    Returns the added cost and the insertion index in the reduced route.
+    """
+    prev = depot
+    best = np.inf
+    g_best = 0
+    k = 0
+    for i in range(cnt):
+        if i == skip:
+            continue
+        x = row[i]
+        add = dist[prev, u] + dist[u, x] - dist[prev, x]
+        if add < best:
+            best = add
+            g_best = k
+        prev = x
+        k += 1
+    add = dist[prev, u] + dist[u, depot] - dist[prev, depot]
+    if add < best:
+        best = add
+        g_best = k
+    return best, g_best
+
+
+@njit(cache=True)
+def _removal_gain(dist: np.ndarray, row: np.ndarray, cnt: int, p: int, depot: int) -> float:
+    """Length saved by removing ``row[p]`` from route ``row[:cnt]``."""
+    u = row[p]
+    prev = depot if p == 0 else row[p - 1]
+    nxt = depot if p == cnt - 1 else row[p + 1]
+    return dist[prev, u] + dist[u, nxt] - dist[prev, nxt]
+
+
+@njit(cache=True)
+def best_minmax_move(
+    dist: np.ndarray,
+    routes: np.ndarray,
+    counts: np.ndarray,
+    lengths: np.ndarray,
+    move: np.ndarray,
+    *,
+    depot: int,
+    a: int,
+) -> float:
+    """Best relocate or exchange that shortens route ``a`` (the longest).
+
+    A relocate moves ``routes[a, p]`` to its cheapest position in route ``b``;
+    an exchange swaps it with ``routes[b, q]``, each re-inserted at its
+    cheapest position. The value of a move is the longer of the two new
+    routes; the best value below ``lengths[a]`` wins.
+
+    Parameters
+    ----------
+    dist : (n, n) float64 cost matrix.
+    routes : (R, cap) int64 customers of each route, in order, padded.
+    counts : (R,) int64 number of customers of each route.
+    lengths : (R,) float64 closed length of each route, in cost units.
+    move : (6,) int64 output: kind (0 none, 1 relocate, 2 exchange), p, b,
+        q (exchange) , insertion index in the new route a (exchange), insertion
+        index in the new route b.
+    depot : depot node.
+    a : index of the route to shorten.
+
+    Returns
+    -------
+    float
+        Value of the best move (``lengths[a]`` when there is none), in cost units.
+    """
+    n_routes = routes.shape[0]
+    la = lengths[a]
+    best = la - 1e-12 * max(la, 1.0)
+    move[0] = 0
+    ca = counts[a]
+    for p in range(ca):
+        u = routes[a, p]
+        rest_a = la - _removal_gain(dist, routes[a], ca, p, depot)
+        for b in range(n_routes):
+            if b == a:
+                continue
+            cb = counts[b]
+            add, g = _best_insert(dist, routes[b], cb, -1, u, depot)
+            val = max(rest_a, lengths[b] + add)
+            if val < best:
+                best = val
+                move[0] = 1
+                move[1] = p
+                move[2] = b
+                move[5] = g
+            for q in range(cb):
+                v = routes[b, q]
+                add_v, gv = _best_insert(dist, routes[a], ca, p, v, depot)
+                new_a = rest_a + add_v
+                if new_a >= best:
+                    continue
+                add_u, gu = _best_insert(dist, routes[b], cb, q, u, depot)
+                new_b = lengths[b] - _removal_gain(dist, routes[b], cb, q, depot) + add_u
+                val = max(new_a, new_b)
+                if val < best:
+                    best = val
+                    move[0] = 2
+                    move[1] = p
+                    move[2] = b
+                    move[3] = q
+                    move[4] = gv
+                    move[5] = gu
+    return best

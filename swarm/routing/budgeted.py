@@ -134,7 +134,7 @@ def _greedy(tour: list[int], pool: list[int], legs: _Legs, budget: float) -> lis
                 la, ca = legs.get(a, c)[0].length_m, legs.get(a, c)[1]
                 lb, cb = legs.get(c, b)[0].length_m, legs.get(c, b)[1]
                 if a == b:
-                    lab, cab = 0.0, frozenset()
+                    lab, cab = 0.0, frozenset[int]()
                 else:
                     lab, cab = legs.length(a, b), legs.get(a, b)[1]
                 dl = la + lb - lab
@@ -228,7 +228,7 @@ def plan_budgeted(
             break
     polys = [legs.get(tour[k], tour[(k + 1) % len(tour)])[0].points for k in range(len(tour))]
     poly = np.concatenate([polys[0]] + [p[1:] for p in polys[1:]])
-    mask, n_cov = coverage_of(poly, fmap.flooded, footprint)
+    _, n_cov = coverage_of(poly, fmap.flooded, footprint)
     dist = _length(tour, legs)
     return BudgetedRoute(
         order=np.asarray(tour, dtype=np.int64),

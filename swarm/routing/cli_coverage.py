@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Sequence
 import time
 from pathlib import Path
 from typing import Any
@@ -32,7 +33,7 @@ def _start_cell(args: argparse.Namespace, fmap: Any) -> tuple[int, int] | None:
     return None
 
 
-def _table(rows: list[tuple[str, ...]]) -> str:
+def _table(rows: Sequence[Sequence[str]]) -> str:
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = [
         "  ".join(

@@ -59,8 +59,10 @@ EXACT_MAX_NODES: Final = 60
 
 _METHODS: Final = ("auto", "exact", "heuristic")
 _N_NEIGHBOURS: Final = 10
-_KICK_SPAN = 100
-ACCEPT = 0.3
+#: Kick window, in tour positions (local double bridge).
+_KICK_SPAN: Final = 100
+#: A kicked tour is kept if at most this many mean tour edges longer.
+_ACCEPT_EDGES: Final = 0.3
 _KICKS_PER_NODE: Final = 60
 _CHUNK_KICKS: Final = 256
 #: Default wall-clock cap of the heuristic when ``time_limit_s`` is None, s.
@@ -272,10 +274,7 @@ def solve_tsp(
     tour, length, done = _heuristic(d, sym, seed=seed, n_kicks=kicks, deadline=heur_deadline)
 
     if use_exact:
-        if sym:
-            tour, length, lb, proven, rounds = _exact_symmetric(d, tour, length, deadline)
-        else:
-            tour, length, lb, proven, rounds = _exact_asymmetric(d, tour, length, deadline)
+        tour, length, lb, proven, rounds = _exact(d, tour, length, deadline, directed=not sym)
         return _result(tour, d, start, proven, lb, "exact", t0, rounds)
 
     if sym:
@@ -378,17 +377,24 @@ def _heuristic(
     seed: int,
     n_kicks: int,
     deadline: float | None,
+    init: npt.NDArray[np.int64] | None = None,
 ) -> tuple[npt.NDArray[np.int64], float, int]:
-    """Iterated local search; returns (tour, length, kicks done)."""
+    """Iterated local search from ``init`` (default: nearest neighbour from node 0).
+
+    Returns (tour, length, kicks done); n >= 4.
+    """
     n = d.shape[0]
     neigh = _neighbours(d, sym)
     eps = _eps(d)
-    tour = np.empty(n, dtype=np.int64)
-    _k.nearest_neighbour_tour(d, tour, start=0)
+    if init is None:
+        tour = np.empty(n, dtype=np.int64)
+        _k.nearest_neighbour_tour(d, tour, start=0)
+    else:
+        tour = np.array(init, dtype=np.int64)
     length = _k.local_search_all(d, neigh, tour, symmetric=sym, eps=eps)
     rng = _rng_state(seed)
     best = tour.copy()
-    accept = ACCEPT * length / n
+    accept = _ACCEPT_EDGES * length / n
     done = 0
     while done < n_kicks:
         if deadline is not None and time.perf_counter() >= deadline:
@@ -412,7 +418,7 @@ def _heuristic(
 
 def _held_karp(d: npt.NDArray[np.float64], ub: float) -> tuple[float, bool]:
     """Held-Karp bound; returns (bound, whether the bound proves ``ub`` optimal)."""
-    lb, pi = _held_karp_pi(d, ub)
+    lb, _ = _held_karp_pi(d, ub)
     return lb, lb >= ub * (1.0 - 1e-12)
 
 
@@ -525,110 +531,115 @@ def _milp(
     raise RoutingError(f"HiGHS MILP failed on the TSP model: status {res.status}, {res.message}")
 
 
-def _exact_symmetric(
+def _sec_vars(vid: npt.NDArray[np.int64], comp: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
+    """Indices of the variables with both ends in ``comp`` (each once)."""
+    sub = vid[np.ix_(comp, comp)]
+    return np.unique(sub[sub >= 0])
+
+
+def _violated_sets(
+    n: int, ii: npt.NDArray[np.int64], jj: npt.NDArray[np.int64], x: npt.NDArray[np.float64]
+) -> list[npt.NDArray[np.int64]]:
+    """Node sets whose subtour constraint the LP point ``x`` violates.
+
+    The capacity of edge {i, j} is the flow between i and j in both
+    directions; with the degree equations a subtour constraint on S is
+    violated exactly when the cut around S carries less than 2. Components
+    of the support are returned when there are several; otherwise every
+    Stoer-Wagner phase cut below 2.
+    """
+    w = np.zeros((n, n))
+    w[ii, jj] += x
+    w[jj, ii] += x
+    support = np.flatnonzero(x > 1e-9)
+    comps = _components(n, ii[support], jj[support])
+    if len(comps) > 1:
+        return comps
+    cuts = np.empty((n - 1, n), dtype=np.bool_)
+    values = np.empty(n - 1)
+    _k.min_cut_phases(w, cuts, values)
+    found: dict[bytes, npt.NDArray[np.int64]] = {}
+    for p in np.flatnonzero(values < 2.0 - 1e-6):
+        side = cuts[p] if 2 * int(cuts[p].sum()) <= n else ~cuts[p]
+        found.setdefault(side.tobytes(), np.flatnonzero(side))
+    return list(found.values())
+
+
+def _exact(
     d: npt.NDArray[np.float64],
     tour: npt.NDArray[np.int64],
     ub: float,
     deadline: float | None,
+    *,
+    directed: bool,
 ) -> tuple[npt.NDArray[np.int64], float, float, bool, int]:
-    """Undirected DFJ model on the edges that survive 1-tree elimination.
+    """Dantzig-Fulkerson-Johnson model with lazy subtour cuts on a reduced graph.
 
-    Returns (tour, length, lower bound, proven, cut rounds).
+    1. 1-tree elimination: with Held-Karp penalties, drop every edge whose
+       cheapest 1-tree through it costs more than the incumbent ``ub``. For a
+       directed model the test runs on ``S = min(D, D.T)``: a directed tour
+       costs at least its undirected version under ``S``.
+    2. LP relaxation on the remaining variables, with subtour cuts separated
+       exactly (components, then Stoer-Wagner); drop every variable whose
+       reduced cost exceeds ``ub`` minus the LP value.
+    3. Binary programme on the rest; subtour cuts on the components of each
+       integer solution until it is one tour.
+
+    Every dropped variable lies only on tours longer than ``ub``, so the tour
+    returned is optimal for the full matrix.
+
+    Returns
+    -------
+    tour, length, lower_bound, proven, rounds
     """
     n = d.shape[0]
-    lb_hk, pi = _held_karp_pi(d, ub)
+    s_mat = np.minimum(d, d.T) if directed else d
+    lb_hk, pi = _held_karp_pi(s_mat, ub)
     if lb_hk >= ub * (1.0 - 1e-12):
         return tour, ub, ub, True, 0
     keep = np.empty((n, n), dtype=np.bool_)
-    _k.one_tree_keep(d, pi, keep, upper_bound=ub, tol=1e-9 * ub)
-    # The incumbent's edges always survive in exact arithmetic; keep them anyway.
+    _k.one_tree_keep(s_mat, pi, keep, upper_bound=ub, tol=1e-9 * ub)
     nxt = np.roll(tour, -1)
+    # The incumbent's edges survive in exact arithmetic; keep them regardless.
     keep[tour, nxt] = True
     keep[nxt, tour] = True
-    iu, ju = np.nonzero(np.triu(keep, 1))
-    m = iu.size
-    scale = ub / n
-    cost = d[iu, ju] / scale
-    eid = np.full((n, n), -1, dtype=np.int64)
-    eid[iu, ju] = np.arange(m)
-    eid[ju, iu] = np.arange(m)
-    a_deg = csr_array(
-        (np.ones(2 * m), (np.concatenate([iu, ju]), np.tile(np.arange(m), 2))), shape=(n, m)
-    )
-    b_deg = np.full(n, 2.0)
-    secs: list[npt.NDArray[np.int64]] = []
-    rhs: list[float] = []
-    rounds = 0
-    while True:
-        rounds += 1
-        x = _milp(cost, a_deg, b_deg, secs, rhs, deadline)
-        if x is None:
-            return tour, ub, lb_hk, False, rounds
-        sel = np.flatnonzero(x > 0.5)
-        comps = _components(n, iu[sel], ju[sel])
-        if len(comps) == 1:
-            best = _tour_from_edges(n, iu[sel], ju[sel])
-            length = float(_k.tour_cost(d, best))
-            if length <= ub:
-                return best, length, length, True, rounds
-            # The MILP found nothing better than the incumbent (within its gap).
-            return tour, ub, ub, True, rounds
-        for comp in comps:
-            sub = eid[np.ix_(comp, comp)]
-            idx = np.unique(sub[sub >= 0])
-            secs.append(idx)
-            rhs.append(float(comp.size - 1))
-
-
-def _exact_asymmetric(
-    d: npt.NDArray[np.float64],
-    tour: npt.NDArray[np.int64],
-    ub: float,
-    deadline: float | None,
-) -> tuple[npt.NDArray[np.int64], float, float, bool, int]:
-    """Directed DFJ model on the arcs that survive LP reduced-cost fixing.
-
-    Returns (tour, length, lower bound, proven, cut rounds).
-    """
-    n = d.shape[0]
-    # A directed tour costs at least its undirected version under
-    # S = min(D, D.T): arcs whose edge cannot lie on an S-tour shorter than
-    # the incumbent are dropped before the LP (1-tree test on S).
-    s_mat = np.minimum(d, d.T)
-    lb_hk, pi = _held_karp_pi(s_mat, ub)
-    keep = np.empty((n, n), dtype=np.bool_)
-    _k.one_tree_keep(s_mat, pi, keep, upper_bound=ub, tol=1e-9 * ub)
-    keep[tour, np.roll(tour, -1)] = True
-    ii, jj = np.nonzero(keep)
-    m = ii.size
+    if directed:
+        ii, jj = np.nonzero(keep)
+    else:
+        ii, jj = np.nonzero(np.triu(keep, 1))
     scale = ub / n
     cost = d[ii, jj] / scale
     ub_s = ub / scale
-    aid = np.full((n, n), -1, dtype=np.int64)
-    aid[ii, jj] = np.arange(m)
-    a_deg = csr_array(
-        (np.ones(2 * m), (np.concatenate([ii, n + jj]), np.tile(np.arange(m), 2))), shape=(2 * n, m)
-    )
-    b_deg = np.ones(2 * n)
-    secs: list[npt.NDArray[np.int64]] = []
-    rhs: list[float] = []
-    rounds = 0
     lb_s = lb_hk / scale
-    # LP phase: degree constraints + subtour cuts on support components.
+
+    def var_ids(ii: npt.NDArray[np.int64], jj: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
+        vid = np.full((n, n), -1, dtype=np.int64)
+        vid[ii, jj] = np.arange(ii.size)
+        if not directed:
+            vid[jj, ii] = np.arange(ii.size)
+        return vid
+
+    def degree_rows(
+        ii: npt.NDArray[np.int64], jj: npt.NDArray[np.int64]
+    ) -> tuple[csr_array, npt.NDArray[np.float64]]:
+        m = ii.size
+        rows = np.concatenate([ii, jj + n]) if directed else np.concatenate([ii, jj])
+        a = csr_array(
+            (np.ones(2 * m), (rows, np.tile(np.arange(m), 2))), shape=(2 * n if directed else n, m)
+        )
+        return a, np.full(a.shape[0], 1.0 if directed else 2.0)
+
+    vid = var_ids(ii, jj)
+    a_deg, b_deg = degree_rows(ii, jj)
+    sets: list[npt.NDArray[np.int64]] = []
+    rounds = 0
+    # --- LP phase -----------------------------------------------------------
     while True:
         rounds += 1
         left = _remaining(deadline)
         if left is not None and left <= 0.0:
-            return tour, ub, lb_s * scale, False, rounds
-        a_ub = None
-        b_ub = None
-        if secs:
-            rows = np.concatenate([np.full(s.size, r) for r, s in enumerate(secs)])
-            a_ub = coo_array(
-                (np.ones(rows.size), (rows, np.concatenate(secs))), shape=(len(secs), m)
-            ).tocsr()
-            b_ub = np.asarray(rhs)
-        opts = {} if left is None else {"time_limit": left}
+            return tour, ub, min(lb_s, ub_s) * scale, False, rounds
+        a_ub, b_ub = _sec_matrix([_sec_vars(vid, s) for s in sets], sets, ii.size)
         res = linprog(
             cost,
             A_ub=a_ub,
@@ -637,57 +648,58 @@ def _exact_asymmetric(
             b_eq=b_deg,
             bounds=(0.0, 1.0),
             method="highs",
-            options=opts,
+            options={} if left is None else {"time_limit": left},
         )
         if res.status == 1:
-            return tour, ub, lb_s * scale, False, rounds
+            return tour, ub, min(lb_s, ub_s) * scale, False, rounds
         if res.status != 0:
-            raise RoutingError(f"HiGHS LP failed on the ATSP relaxation: {res.message}")
+            raise RoutingError(f"HiGHS LP failed on the TSP relaxation: {res.message}")
         lp_val = float(res.fun)
         lb_s = max(lb_s, lp_val)
-        support = np.flatnonzero(res.x > 1e-6)
-        comps = _components(n, ii[support], jj[support])
-        if len(comps) == 1:
+        new = _violated_sets(n, ii, jj, np.asarray(res.x))
+        if not new:
             break
-        for comp in comps:
-            sub = aid[np.ix_(comp, comp)]
-            secs.append(sub[sub >= 0])
-            rhs.append(float(comp.size - 1))
+        sets.extend(new)
     if lb_s >= ub_s * (1.0 - 1e-12):
         return tour, ub, ub, True, rounds
-    # Reduced-cost fixing: x_a = 1 forces cost >= LP + rc_a.
+    # --- reduced-cost fixing: x_e = 1 forces cost >= LP + rc_e --------------
     rc = np.asarray(res.lower.marginals)
-    tol = 1e-7 * ub_s + 1e-6
-    keep = lp_val + rc <= ub_s + tol
-    keep[aid[tour, np.roll(tour, -1)]] = True
-    cols = np.flatnonzero(keep)
-    new_id = np.full(m, -1, dtype=np.int64)
-    new_id[cols] = np.arange(cols.size)
-    sub_cost = cost[cols]
-    a_sub = a_deg[:, cols]
-    sub_secs = []
-    for s in secs:
-        r = new_id[s]
-        sub_secs.append(r[r >= 0])
-    sub_ii, sub_jj = ii[cols], jj[cols]
-    sub_aid = np.full((n, n), -1, dtype=np.int64)
-    sub_aid[sub_ii, sub_jj] = np.arange(cols.size)
+    cols = np.flatnonzero(lp_val + rc <= ub_s + 1e-7 * ub_s + 1e-6)
+    on_tour = vid[tour, nxt]
+    cols = np.union1d(cols, on_tour)
+    ii, jj, cost = ii[cols], jj[cols], cost[cols]
+    vid = var_ids(ii, jj)
+    a_deg, b_deg = degree_rows(ii, jj)
+    # --- integer phase ------------------------------------------------------
     while True:
         rounds += 1
-        x = _milp(sub_cost, a_sub, b_deg, sub_secs, rhs, deadline)
+        secs = [_sec_vars(vid, s) for s in sets]
+        x = _milp(cost, a_deg, b_deg, secs, [float(s.size - 1) for s in sets], deadline)
         if x is None:
-            return tour, ub, lb_s * scale, False, rounds
+            return tour, ub, min(lb_s, ub_s) * scale, False, rounds
         sel = np.flatnonzero(x > 0.5)
-        comps = _components(n, sub_ii[sel], sub_jj[sel])
+        comps = _components(n, ii[sel], jj[sel])
         if len(comps) == 1:
-            succ = np.empty(n, dtype=np.int64)
-            succ[sub_ii[sel]] = sub_jj[sel]
-            best = _tour_from_succ(succ)
+            if directed:
+                succ = np.empty(n, dtype=np.int64)
+                succ[ii[sel]] = jj[sel]
+                best = _tour_from_succ(succ)
+            else:
+                best = _tour_from_edges(n, ii[sel], jj[sel])
             length = float(_k.tour_cost(d, best))
             if length <= ub:
                 return best, length, length, True, rounds
+            # Nothing shorter than the incumbent (within the MIP gap).
             return tour, ub, ub, True, rounds
-        for comp in comps:
-            sub = sub_aid[np.ix_(comp, comp)]
-            sub_secs.append(sub[sub >= 0])
-            rhs.append(float(comp.size - 1))
+        sets.extend(comps)
+
+
+def _sec_matrix(
+    secs: list[npt.NDArray[np.int64]], sets: list[npt.NDArray[np.int64]], m: int
+) -> tuple[csr_array | None, npt.NDArray[np.float64] | None]:
+    """Rows ``sum x[secs[r]] <= |sets[r]| - 1`` as a sparse matrix and right-hand side."""
+    if not secs:
+        return None, None
+    rows = np.concatenate([np.full(s.size, r) for r, s in enumerate(secs)])
+    a = coo_array((np.ones(rows.size), (rows, np.concatenate(secs))), shape=(len(secs), m))
+    return a.tocsr(), np.array([float(s.size - 1) for s in sets])

@@ -1,0 +1,213 @@
+"""Tests of the ``swarm plan coverage`` command, run as a real process.
+
+A successful run prints one JSON object and writes the artifacts; every bad
+input ends with exit code 2, one ``swarm: error:`` line on stderr naming the
+problem, no traceback, and no output folder.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rasterio
+from rasterio.transform import Affine
+
+from swarm.geodesic.maps import load_flood_map, write_two_mask_geotiff
+from swarm.routing.missions import read_qgc_plan, read_wpl
+
+N = 30
+CELL_M = 30.0
+TRANSFORM = (CELL_M, 0.0, 500000.0, 0.0, -CELL_M, 4000000.0)  # UTM 11N, near lon -117
+ARTIFACTS = ("route.geojson", "route.plan", "route.waypoints", "routes.png", "metrics.json")
+
+
+def _swarm(*args: str | Path, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "swarm.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+    )
+
+
+@pytest.fixture(scope="module")
+def maps(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    d = tmp_path_factory.mktemp("cli_maps")
+    f = np.zeros((N, N), bool)
+    f[5:8, 3:27] = True
+    f[20:25, 10:15] = True
+    w = np.zeros((N, N), bool)
+    w[:, 18] = True
+    w &= ~f
+    nodata = np.zeros((N, N), bool)
+    nodata[0, 0] = True
+    out = {
+        "good": write_two_mask_geotiff(
+            d / "good.tif", f, w, crs="EPSG:32611", transform=TRANSFORM, nodata=nodata
+        ),
+        "dry": write_two_mask_geotiff(
+            d / "dry.tif", np.zeros((N, N), bool), w, crs="EPSG:32611", transform=TRANSFORM
+        ),
+    }
+    bands = d / "three_bands.tif"
+    with rasterio.open(
+        bands,
+        "w",
+        driver="GTiff",
+        height=N,
+        width=N,
+        count=3,
+        dtype="uint8",
+        crs="EPSG:32611",
+        transform=Affine(*TRANSFORM),
+    ) as ds:
+        ds.write(np.zeros((3, N, N), np.uint8))
+    out["bands"] = bands
+    text = d / "notes.tif"
+    text.write_text("this is not a GeoTIFF\n")
+    out["text"] = text
+    out["missing"] = d / "missing.tif"
+    return out
+
+
+@pytest.fixture(scope="module")
+def good_run(
+    maps: dict[str, Path], tmp_path_factory: pytest.TempPathFactory
+) -> tuple[dict[str, object], Path]:
+    out = tmp_path_factory.mktemp("cli_out") / "x"
+    proc = _swarm("plan", "coverage", "--map", maps["good"], "--k", "3", "--json", "--out", out)
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr
+    lines = proc.stdout.strip().splitlines()
+    assert len(lines) == 1  # --json: one object, no table
+    return json.loads(lines[0]), out
+
+
+def test_cli_module_has_main_guard() -> None:
+    import swarm.cli
+
+    assert 'if __name__ == "__main__":' in Path(swarm.cli.__file__).read_text()
+
+
+def test_json_summary_has_required_keys(good_run: tuple[dict[str, object], Path]) -> None:
+    result, _ = good_run
+    assert result["k"] == 3
+    for method in ("continuous", "discrete"):
+        summary = result[method]
+        assert isinstance(summary, dict)
+        assert 0.0 < summary["coverage_pct"] <= 100.0
+        assert summary["distance_cells"] > 0.0
+        assert summary["distance_m"] == pytest.approx(summary["distance_cells"] * CELL_M, abs=0.1)
+    tour = result["tour"]
+    assert isinstance(tour, list)
+    assert tour[0] == 0 and sorted(tour) == [0, 1, 2, 3]
+    assert isinstance(result["optimal"], bool)
+    assert result["n_flooded"] == int(load_flood_map(Path(str(result["map"]))).n_flooded)
+
+
+def test_artifacts_exist_and_parse(
+    good_run: tuple[dict[str, object], Path], maps: dict[str, Path]
+) -> None:
+    result, out = good_run
+    for name in ARTIFACTS:
+        assert (out / name).is_file(), name
+    assert sorted(result["files"]) == sorted(ARTIFACTS)  # type: ignore[arg-type]
+    # no temporary folder is left next to the output
+    assert [p.name for p in out.parent.iterdir()] == ["x"]
+
+    metrics = json.loads((out / "metrics.json").read_text())
+    for key in ("k", "continuous", "discrete", "tour", "optimal"):
+        assert metrics[key] == result[key]
+
+    gj = json.loads((out / "route.geojson").read_text())
+    assert gj["type"] == "FeatureCollection"
+    routes = [f for f in gj["features"] if f["geometry"]["type"] == "LineString"]
+    assert {f["properties"]["name"] for f in routes} == {"continuous", "discrete"}
+    points = [f for f in gj["features"] if f["geometry"]["type"] == "Point"]
+    assert len(points) == 3
+
+    start = result["start"]
+    assert isinstance(start, dict)
+    fmap = load_flood_map(maps["good"])
+    lon_edges, lat_edges = fmap.to_lonlat(
+        [-0.5, N - 0.5, -0.5, N - 0.5], [-0.5, -0.5, N - 0.5, N - 0.5]
+    )
+    for mission in (read_qgc_plan(out / "route.plan"), read_wpl(out / "route.waypoints")):
+        assert mission.home[:2] == pytest.approx((start["lon"], start["lat"]), abs=1e-7)
+        assert len(mission.lon) >= 3
+        np.testing.assert_allclose(mission.alt_m, 60.0)
+        assert mission.return_to_launch
+        assert (mission.lon >= lon_edges.min()).all() and (mission.lon <= lon_edges.max()).all()
+        assert (mission.lat >= lat_edges.min()).all() and (mission.lat <= lat_edges.max()).all()
+    plan = read_qgc_plan(out / "route.plan")
+    wpl = read_wpl(out / "route.waypoints")
+    np.testing.assert_allclose(plan.lon, wpl.lon, atol=1e-7)
+    np.testing.assert_allclose(plan.lat, wpl.lat, atol=1e-7)
+
+
+def test_start_in_the_western_hemisphere_is_accepted(maps: dict[str, Path], tmp_path: Path) -> None:
+    """``--start LON,LAT`` with a negative longitude, written as the help shows it."""
+    fmap = load_flood_map(maps["good"])
+    lon, lat = fmap.to_lonlat(15, 14)
+    value = f"{float(lon):.6f},{float(lat):.6f}"
+    assert value.startswith("-")
+    out = tmp_path / "x"
+    proc = _swarm(
+        "plan",
+        "coverage",
+        "--map",
+        maps["good"],
+        "--k",
+        "2",
+        "--json",
+        "--start",
+        value,
+        "--out",
+        out,
+    )
+    assert proc.returncode == 0, proc.stderr
+    start = json.loads(proc.stdout)["start"]
+    assert (start["row"], start["col"]) == (15, 14)
+
+
+BAD_CASES = {
+    "missing-map": (["--map", "{missing}"], "missing.tif"),
+    "text-file-as-map": (["--map", "{text}"], "notes.tif"),
+    "wrong-bands": (["--map", "{bands}"], "layout"),
+    "no-flooded-cell": (["--map", "{dry}"], "no flooded cell"),
+    "k-too-large": (["--map", "{good}", "--k", "1000"], "K=1000"),
+    "start-cell-outside": (["--map", "{good}", "--start-cell", "30,2"], "outside"),
+    "start-lonlat-outside": (["--map", "{good}", "--start=0,0"], "outside"),
+    "start-on-forbidden": (
+        ["--map", "{good}", "--nodata", "forbidden", "--start-cell", "0,0"],
+        "forbidden",
+    ),
+    "alpha-one": (["--map", "{good}", "--alpha", "1.0"], "alpha"),
+    "negative-budget": (["--map", "{good}", "--budget-km", "-1"], "--budget-km"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_CASES))
+def test_bad_input_is_one_error_line_and_no_output(
+    case: str, maps: dict[str, Path], tmp_path: Path
+) -> None:
+    argv, needle = BAD_CASES[case]
+    args = [a.format(**{k: str(v) for k, v in maps.items()}) for a in argv]
+    out = tmp_path / "out" / "x"
+    k = [] if "--k" in args else ["--k", "3"]
+    proc = _swarm("plan", "coverage", *args, *k, "--json", "--out", out)
+    assert proc.returncode == 2, (proc.stdout, proc.stderr)
+    assert "Traceback" not in proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith("swarm: error:")
+    assert needle in lines[0]
+    assert proc.stdout == ""
+    assert not out.exists()
+    assert not out.parent.exists()
