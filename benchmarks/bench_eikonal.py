@@ -67,8 +67,12 @@ def main() -> None:
     fast, t_fast = _timed(lambda: solve_eikonal(cost, [src], mode="fast"), args.repeat)
     phi = np.ones((n, n))
     phi[src[0], src[1]] = 0.0
-    sk2, t_sk2 = _timed(lambda: np.asarray(skfmm.travel_time(phi, 1.0 / cost, dx=1.0, order=2)), args.repeat)
-    sk1, t_sk1 = _timed(lambda: np.asarray(skfmm.travel_time(phi, 1.0 / cost, dx=1.0, order=1)), args.repeat)
+    sk2, t_sk2 = _timed(
+        lambda: np.asarray(skfmm.travel_time(phi, 1.0 / cost, dx=1.0, order=2)), args.repeat
+    )
+    sk1, t_sk1 = _timed(
+        lambda: np.asarray(skfmm.travel_time(phi, 1.0 / cost, dx=1.0, order=1)), args.repeat
+    )
     # batch throughput: 8 sources over 2 threads
     srcs = cells[np.random.default_rng(2).integers(len(cells), size=8)]
     _, t_batch = _timed(lambda: solve_eikonal(cost, srcs, mode="accurate"), 1)
@@ -111,7 +115,10 @@ def main() -> None:
             "skfmm_order2": rel(sk2, ref_sk),
             "skfmm_order1": rel(sk1, ref_sk),
         },
-        "speedup_vs_skfmm2": {"single": t_sk2 / t_acc, "batch_2threads": t_sk2 / (t_batch / len(srcs))},
+        "speedup_vs_skfmm2": {
+            "single": t_sk2 / t_acc,
+            "batch_2threads": t_sk2 / (t_batch / len(srcs)),
+        },
     }
 
     # constant speed, point source
@@ -140,16 +147,31 @@ def main() -> None:
         return
     f = res["flood_1024"]
     assert isinstance(f, dict)
-    print(f"flood map {n}x{n}, source {res['source']}, references at {r}x (ours vs skfmm refs differ {f['refs_disagree']:.2e})")
+    print(
+        f"flood map {n}x{n}, source {res['source']}, references at {r}x (ours vs skfmm refs differ {f['refs_disagree']:.2e})"
+    )
     print(f"{'solver':<26}{'time/field s':>14}{'err vs our ref':>16}{'err vs skfmm ref':>18}")
-    for key, tk in (("ours_accurate", "ours_accurate"), ("ours_fast", "ours_fast"), ("skfmm_order2", "skfmm_order2"), ("skfmm_order1", "skfmm_order1")):
-        print(f"{key:<26}{f['time_s'][tk]:>14.3f}{f['error_vs_ref_ours'][key]:>16.2e}{f['error_vs_ref_skfmm'][key]:>18.2e}")
-    print(f"ours accurate, 8 sources on 2 threads: {f['time_s']['ours_accurate_batch_per_field_2threads']:.3f} s/field")
+    for key, tk in (
+        ("ours_accurate", "ours_accurate"),
+        ("ours_fast", "ours_fast"),
+        ("skfmm_order2", "skfmm_order2"),
+        ("skfmm_order1", "skfmm_order1"),
+    ):
+        print(
+            f"{key:<26}{f['time_s'][tk]:>14.3f}{f['error_vs_ref_ours'][key]:>16.2e}{f['error_vs_ref_skfmm'][key]:>18.2e}"
+        )
+    print(
+        f"ours accurate, 8 sources on 2 threads: {f['time_s']['ours_accurate_batch_per_field_2threads']:.3f} s/field"
+    )
     sp = f["speedup_vs_skfmm2"]
-    print(f"speed-up vs skfmm order 2: {sp['single']:.2f}x single field, {sp['batch_2threads']:.2f}x per field in a batch")
+    print(
+        f"speed-up vs skfmm order 2: {sp['single']:.2f}x single field, {sp['batch_2threads']:.2f}x per field in a batch"
+    )
     c = res["constant_1024"]
     assert isinstance(c, dict)
-    print(f"constant speed {n}^2: mean rel. error ours {c['ours_accurate']:.2e}, skfmm o2 (exact init) {c['skfmm_order2_exact_init']:.2e}")
+    print(
+        f"constant speed {n}^2: mean rel. error ours {c['ours_accurate']:.2e}, skfmm o2 (exact init) {c['skfmm_order2_exact_init']:.2e}"
+    )
     k = res["k50_fields_512"]
     assert isinstance(k, dict)
     print(f"K=50 on the bundled 512^2 map: 51 fields in {k['wall_s']:.2f} s")

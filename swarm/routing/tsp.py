@@ -7,35 +7,47 @@ slightly asymmetric numerical fields.
 Methods
 -------
 ``"exact"``
-    Integer programme solved by HiGHS (``scipy.optimize.milp``) with subtour
-    elimination constraints added lazily: solve, add one constraint per
-    connected component of the solution, repeat until the solution is one
-    tour. Before that, the heuristic gives an incumbent and the problem is
-    shrunk without losing exactness:
+    Dantzig-Fulkerson-Johnson integer programme solved by HiGHS through
+    ``scipy.optimize.milp``, with subtour elimination constraints added
+    lazily: solve, add one constraint per connected component of the
+    solution, repeat until the solution is one tour. (HiGHS has no lazy
+    constraint callback, so highspy would only save the model rebuild, a few
+    ms per round: scipy is enough.) Before that the problem is shrunk without
+    losing exactness, using the heuristic tour as the incumbent ``UB``:
 
-    * symmetric: Held-Karp 1-tree bound by subgradient ascent; an edge whose
-      cheapest 1-tree containing it costs more than the incumbent lies on no
-      better tour and is dropped (Volgenant & Jonker 1982). The MILP then
-      runs on the remaining edges (undirected, degree 2).
-    * asymmetric: the LP relaxation (in/out degree 1, subtour cuts on the
-      components of its support) gives a bound and reduced costs; an arc
-      whose reduced cost exceeds incumbent minus bound is dropped. The MILP
-      runs on the remaining arcs (directed).
+    1. Held-Karp 1-tree bound by subgradient ascent; an edge whose cheapest
+       1-tree containing it costs more than ``UB`` lies on no better tour and
+       is dropped (Volgenant & Jonker 1982). Asymmetric matrices run this
+       test on ``S = min(D, D.T)``: a directed tour costs at least its
+       undirected version under ``S``.
+    2. LP relaxation on the remaining edges (degree 2, or in/out degree 1),
+       with subtour cuts separated exactly (support components, then every
+       Stoer-Wagner phase cut below 2); an edge whose reduced cost exceeds
+       ``UB`` minus the LP value is dropped.
+    3. The integer programme on what is left, with the LP's cuts.
 
-    The tour returned is optimal for the full matrix, up to HiGHS's absolute
-    MIP gap of 1e-6 on costs scaled so that the incumbent's mean edge is 1
-    (a relative error below ``1e-6 / n``).
+    Every dropped edge lies only on tours longer than ``UB``, so the tour
+    returned is optimal for the full matrix, up to HiGHS's absolute MIP gap
+    of 1e-6 on costs scaled so that the incumbent's mean edge is 1 (a
+    relative error below ``1e-6 / n``).
 ``"heuristic"``
     Iterated local search in numba (:mod:`swarm.routing._tsp_kernels`):
-    nearest-neighbour start, 2-opt + Or-opt with 10 nearest neighbours and a
-    work queue (don't-look bits), local double-bridge kicks, a deterministic
-    xorshift generator seeded by ``seed``. Asymmetric matrices use the same
-    moves with their exact asymmetric gains (no ATSP -> TSP transformation:
-    the 2n-node transformation makes 2-opt moves infeasible). The lower bound
-    is the Held-Karp bound (symmetric) or the assignment bound (asymmetric).
+    nearest-neighbour start, 2-opt + Or-opt (segments of 1-3 nodes, either
+    orientation) on 10-nearest-neighbour lists with a work queue
+    (don't-look bits), double-bridge kicks inside a 100-position window,
+    threshold acceptance (a kicked tour up to 0.3 mean edge longer is kept;
+    the best tour is returned), a deterministic xorshift generator seeded by
+    ``seed``. Asymmetric matrices use the same moves with their exact
+    asymmetric gains (a reversed segment is priced from prefix sums) rather
+    than the 2n-node ATSP -> TSP transformation, under which no 2-opt move
+    is feasible. Lower bound: the Held-Karp bound, or for asymmetric
+    matrices the larger of the assignment bound and the Held-Karp bound of
+    ``min(D, D.T)``.
 ``"auto"``
-    ``"exact"`` for ``n <= 60`` (about 0.1 s for random Euclidean instances,
-    growing steeply with ``n``), ``"heuristic"`` above.
+    ``"exact"`` for ``n <= 60`` (median 0.04 s, worst seen 0.2 s for 51
+    random Euclidean nodes on 2 cores; asymmetric matrices take 2-5x longer
+    and the time grows steeply with ``n``: 2-25 s at 201 nodes),
+    ``"heuristic"`` above.
 """
 
 from __future__ import annotations
@@ -67,7 +79,6 @@ _KICKS_PER_NODE: Final = 60
 _CHUNK_KICKS: Final = 256
 #: Default wall-clock cap of the heuristic when ``time_limit_s`` is None, s.
 _DEFAULT_HEURISTIC_CAP_S: Final = 2.0
-_MIP_ABS_GAP: Final = 1e-6  # HiGHS default, on costs scaled to mean edge 1
 
 
 @dataclass(frozen=True)
@@ -244,7 +255,9 @@ def solve_tsp(
         raise InputError(f"start must be in 0..{n - 1}, got {start}")
     if time_limit_s is not None and not time_limit_s > 0.0:
         raise InputError(f"time_limit_s must be > 0 or None, got {time_limit_s!r}")
-    if max_kicks is not None and (isinstance(max_kicks, bool) or max_kicks < 0):
+    if max_kicks is not None and (
+        isinstance(max_kicks, bool) or not isinstance(max_kicks, int | np.integer) or max_kicks < 0
+    ):
         raise InputError(f"max_kicks must be a non-negative int or None, got {max_kicks!r}")
     detected = _is_symmetric(d)
     if symmetric is None:
