@@ -418,28 +418,33 @@ def ils_run(
     eps: float,
     accept: float,
 ) -> float:
-    """Iterated local search from the local optimum ``tour`` (updated in place).
+    """Iterated local search from the local optimum ``tour``.
 
     Each kick swaps two adjacent tour segments inside a random window of
-    ``span`` positions (a local double bridge, orientation kept), then 2-opt +
-    Or-opt repair the six touched nodes. The result is kept when strictly
-    shorter, otherwise the previous tour is restored.
+    ``span`` positions (a local double bridge, orientation kept) or, on
+    asymmetric costs and with probability 1/2, reverses a random run of up to
+    ``span`` positions; 2-opt + Or-opt then repair around the touched nodes.
+    The new local optimum becomes the current tour when it is less than
+    ``accept`` longer (threshold acceptance), otherwise the current tour is
+    restored; the shortest tour seen is kept in ``best``.
 
     Parameters
     ----------
     dist : (n, n) float64 cost matrix.
     neigh : (n, k) int64 neighbour lists.
-    tour : (n,) int64 local optimum, replaced by the best tour found.
+    tour : (n,) int64 current tour (a local optimum), updated in place.
+    best : (n,) int64 shortest tour so far, updated in place.
     rng : (1,) uint64 xorshift state, advanced in place (nonzero).
     n_kicks : number of kicks to perform.
     span : window of the kick, in tour positions (>= 4).
     symmetric : whether ``dist`` is symmetric.
     eps : smallest gain that counts as an improvement, in cost units.
+    accept : tolerated excess of a kicked tour over the current one, in cost units.
 
     Returns
     -------
     float
-        Length of ``tour`` on return, in cost units.
+        Length of ``best`` on return, in cost units.
     """
     n = tour.shape[0]
     cur_len = tour_cost(dist, tour)
@@ -458,59 +463,63 @@ def ils_run(
     qs = np.zeros(2, dtype=np.int64)
     win = min(span, n)
     for _ in range(n_kicks):
-        # Three distinct cut offsets 1 <= o1 < o2 < o3 <= win - 1.
-        o1 = 1 + _randint(rng, win - 1)
-        o2 = 1 + _randint(rng, win - 1)
-        while o2 == o1:
-            o2 = 1 + _randint(rng, win - 1)
-        o3 = 1 + _randint(rng, win - 1)
-        while o3 == o1 or o3 == o2:
-            o3 = 1 + _randint(rng, win - 1)
-        if o1 > o2:
-            o1, o2 = o2, o1
-        if o2 > o3:
-            o2, o3 = o3, o2
-        if o1 > o2:
-            o1, o2 = o2, o1
-        i0 = _randint(rng, n)
-        pb = (i0 + o1) % n  # first position of B
-        pc = (i0 + o2) % n  # first position of C
-        pe = (i0 + o3) % n  # first position after C
-        a0 = tour[(pb - 1) % n]
-        b0 = tour[pb]
-        b1 = tour[(pc - 1) % n]
-        c0 = tour[pc]
-        c1 = tour[(pe - 1) % n]
-        d0 = tour[pe]
-        delta = (
-            dist[a0, c0] + dist[c1, b0] + dist[b1, d0] - dist[a0, b0] - dist[b1, c0] - dist[c1, d0]
-        )
         for m in range(n):
             saved[m] = tour[m]
-        lb = o2 - o1
-        lc = o3 - o2
-        for m in range(lc):
-            buf[m] = tour[(pc + m) % n]
-        for m in range(lb):
-            buf[lc + m] = tour[(pb + m) % n]
-        for m in range(lb + lc):
-            v = buf[m]
-            dst = (pb + m) % n
-            tour[dst] = v
-            pos[v] = dst
-        _push(a0, queue, inq, qs)
-        _push(b0, queue, inq, qs)
-        _push(b1, queue, inq, qs)
-        _push(c0, queue, inq, qs)
-        _push(c1, queue, inq, qs)
-        _push(d0, queue, inq, qs)
-        gain = _local_search(dist, neigh, tour, pos, fwd, bwd, queue, inq, qs, symmetric, eps)
-        new_len = cur_len + delta - gain
-        if new_len < cur_len - eps or (new_len < cur_len + accept and new_len > cur_len + eps):
-            cur_len = tour_cost(dist, tour)
+        i0 = _randint(rng, n)
+        if not symmetric and _randint(rng, 2) == 0:
+            # Reverse a random run: on asymmetric costs the orientation of a
+            # stretch is itself worth perturbing (and the only way out for n = 4).
+            length = 2 + _randint(rng, win - 2)
+            i1 = (i0 + 1) % n
+            i2 = (i0 + length) % n
+            _push(tour[i0], queue, inq, qs)
+            _push(tour[i1], queue, inq, qs)
+            _push(tour[i2], queue, inq, qs)
+            _push(tour[(i2 + 1) % n], queue, inq, qs)
+            _reverse(tour, pos, i1, i2)
+        else:
+            # Local double bridge: A B C D -> A C B D, three cuts in the window.
+            o1 = 1 + _randint(rng, win - 1)
+            o2 = 1 + _randint(rng, win - 1)
+            while o2 == o1:
+                o2 = 1 + _randint(rng, win - 1)
+            o3 = 1 + _randint(rng, win - 1)
+            while o3 == o1 or o3 == o2:
+                o3 = 1 + _randint(rng, win - 1)
+            if o1 > o2:
+                o1, o2 = o2, o1
+            if o2 > o3:
+                o2, o3 = o3, o2
+            if o1 > o2:
+                o1, o2 = o2, o1
+            pb = (i0 + o1) % n  # first position of B
+            pc = (i0 + o2) % n  # first position of C
+            pe = (i0 + o3) % n  # first position after C
+            _push(tour[(pb - 1) % n], queue, inq, qs)
+            _push(tour[pb], queue, inq, qs)
+            _push(tour[(pc - 1) % n], queue, inq, qs)
+            _push(tour[pc], queue, inq, qs)
+            _push(tour[(pe - 1) % n], queue, inq, qs)
+            _push(tour[pe], queue, inq, qs)
+            lb = o2 - o1
+            lc = o3 - o2
+            for m in range(lc):
+                buf[m] = tour[(pc + m) % n]
+            for m in range(lb):
+                buf[lc + m] = tour[(pb + m) % n]
+            for m in range(lb + lc):
+                v = buf[m]
+                dst = (pb + m) % n
+                tour[dst] = v
+                pos[v] = dst
+        _local_search(dist, neigh, tour, pos, fwd, bwd, queue, inq, qs, symmetric, eps)
+        new_len = tour_cost(dist, tour)
+        if new_len < cur_len + accept:
+            cur_len = new_len
             if cur_len < best_len - eps:
                 best_len = cur_len
-                best[:] = tour
+                for m in range(n):
+                    best[m] = tour[m]
         else:
             for m in range(n):
                 v = saved[m]

@@ -67,11 +67,12 @@ class MultiTourResult:
     Attributes
     ----------
     tours : list of (k_r,) int64 ndarray
-        One tour per vehicle, each starting at the depot (``tours[r][0] ==
-        depot``) and returning to it implicitly; an idle vehicle's tour is
-        ``[depot]``. Every other node appears in exactly one tour.
+        One tour per vehicle, longest first, each starting at the depot
+        (``tours[r][0] == depot``) and returning to it implicitly; an idle
+        vehicle's tour is ``[depot]``. Every other node appears in exactly
+        one tour.
     lengths : (n_vehicles,) float64 ndarray
-        Closed length of each tour, in the units of the cost matrix.
+        Closed length of each tour (same order), in the units of the cost matrix.
     makespan : float
         ``max(lengths)``, the objective, in cost units.
     total : float
@@ -172,7 +173,7 @@ def solve_minmax_tours(
         return _package([[] for _ in range(n_vehicles)], d, depot, 0.0, True, "trivial", t0)
 
     closure = _shortest_path_closure(d)
-    metric = bool(np.array_equal(closure, d))
+    metric = bool(np.allclose(closure, d, rtol=1e-12, atol=0.0))
     reach = float(np.max(closure[depot, customers] + closure[customers, depot]))
 
     if method == "exact" or (method == "auto" and m <= EXACT_MAX_CUSTOMERS):
@@ -181,7 +182,10 @@ def solve_minmax_tours(
 
     deadline = None if time_limit_s is None else t0 + float(time_limit_s)
     giant = solve_tsp(d, start=depot, seed=seed)
-    tsp_lb = giant.lower_bound if metric else solve_tsp(closure, seed=seed).lower_bound
+    if metric:  # shortcuts found by Floyd-Warshall, if any, are rounding-level
+        tsp_lb = giant.lower_bound * (1.0 - 1e-9)
+    else:
+        tsp_lb = solve_tsp(closure, seed=seed).lower_bound
     lower = max(reach, tsp_lb / n_vehicles)
     sym = _is_symmetric(d)
     routes = _split(d, depot, giant.tour[1:], n_vehicles)
