@@ -6,7 +6,7 @@ uniform in a 1000 m square, seeds ``0..seeds-1``):
 * ``exact-51``: our exact solver on ``--n-exact`` nodes (median solve time),
   with elkai on the same instances for context;
 * ``heur-201``: our heuristic (default budget), elkai (LKH-3, costs scaled to
-  integers, ``--elkai-runs`` runs) and OR-Tools guided local search
+  integers, ``--elkai-runs`` runs, and 1 run) and OR-Tools guided local search
   (``--ortools-s`` seconds) on ``--n-heur`` nodes; gaps are relative to the
   optimum, taken from our exact solver when it proves it within
   ``--opt-time-limit`` seconds and otherwise from the best of
@@ -138,6 +138,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
             opt, source = min(best, ref.length), f"elkai-best-of-{args.elkai_ref_runs}"
         heur, t_heur = timed(partial(solve_tsp, d, method="heuristic", seed=seed))
         length_lkh, t_lkh = run_elkai(d, args.elkai_runs)
+        length_lkh1, t_lkh1 = run_elkai(d, 1)
         length_ort, t_ort = run_ortools(d, args.ortools_s)
         records.append(
             {
@@ -153,6 +154,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
                     "bound_gap": heur.gap,
                 },
                 "elkai": {"s": t_lkh, "length": length_lkh},
+                "elkai_1run": {"s": t_lkh1, "length": length_lkh1},
                 "ortools_gls": {"s": t_ort, "length": length_ort},
             }
         )
