@@ -6,27 +6,38 @@ between columns and ``hy`` between rows (metres), and ``u`` the geodesic cost
 from a point source. Row index ``i`` grows southwards (raster order), column
 index ``j`` eastwards; only the spacings matter here.
 
+The kernels work on arrays padded by ``PAD`` cells of forbidden ground on every
+side (:func:`pad_cost`), so the inner loops need no bounds checks, and read
+neighbours into scalars before calling the local solvers (passing arrays to a
+numba function costs reference counting on every call).
+
 Two modes:
 
-- plain (``accurate=False``): the first-order Godunov upwind update of Zhao
-  (2005), the scheme the coverage paper uses (through Kao, Osher and Qian's
-  sweeping); identical to first-order fast marching at convergence.
-- accurate: (1) exact initialisation ``u = s0 |x - x0|`` in a disc around the
-  source when the disc has uniform cost (removes the ``h log h`` source
-  error); (2) link-averaged slowness: the cost is piecewise constant on cells,
-  so a step from a neighbour's centre to this cell's centre runs half in each
-  (plain upwinding puts every interface a half cell off, towards the cell
-  being updated); (3) second-order one-sided differences (as order-2 fast
-  marching) wherever the two upwind cells and this one have the same cost,
-  first order across cost jumps, iterated on the converged first-order field.
+``fast``
+    The first-order Godunov upwind update on the 4-neighbour stencil (Zhao
+    2005), the scheme the coverage paper uses (through Kao, Osher and Qian's
+    sweeping); at convergence identical to first-order fast marching.
+``accurate``
+    (1) exact initialisation ``u = s0 |x - x0|`` in a disc around the source
+    when the disc has uniform cost (removes the ``h log h`` source error);
+    (2) a first-order 8-neighbour update with link-averaged cost: the cost is
+    piecewise constant on cells, so the segment from a point of a neighbouring
+    edge to this cell's centre is charged with the cells it really crosses
+    (half in this cell, the rest in the neighbours; a diagonal step crosses
+    exactly at the shared corner). The 4-neighbour stencil cannot pass between
+    cheap cells that touch at a corner, so on flood maps, where water is often
+    a chain of such cells, it over-estimates geodesic costs systematically;
+    (3) second-order one-sided differences (as order-2 fast marching) where
+    the cost is uniform over the stencil, iterated on the converged
+    first-order field.
 
 Sweeping uses the locking of Bak, McLaughlin and Renzi (2010): a cell is only
-recomputed when one of its neighbours decreased since it was last computed.
-The iteration is the same Gauss-Seidel fixed point as plain sweeping, it just
-skips cells whose update cannot change; it stops when no cell is unlocked.
+recomputed when one of its neighbours changed since it was last computed. The
+iteration is the Gauss-Seidel fixed point of plain sweeping; it skips cells
+whose update cannot change and stops when no cell is unlocked.
 
-Kernels take arrays, keyword-free scalars and output buffers, and import
-nothing but numpy and numba.
+Kernels take arrays, scalars and output buffers, and import nothing but numpy
+and numba.
 """
 
 from __future__ import annotations
@@ -35,174 +46,475 @@ import numpy as np
 from numba import njit, prange
 
 _INF = np.inf
-
-
-@njit(cache=True, inline="always")
-def _update_plain(a: float, b: float, s: float, hx: float, hy: float) -> float:
-    """Godunov update from the smaller x-neighbour ``a`` and y-neighbour ``b``."""
-    if a == _INF and b == _INF:
-        return _INF
-    ua = a + s * hx
-    ub = b + s * hy
-    u1 = min(ua, ub)
-    if a == _INF or b == _INF:
-        return u1
-    # two-sided: (u-a)^2/hx^2 + (u-b)^2/hy^2 = s^2
-    wx = 1.0 / (hx * hx)
-    wy = 1.0 / (hy * hy)
-    A = wx + wy
-    B = -2.0 * (a * wx + b * wy)
-    C = a * a * wx + b * b * wy - s * s
-    disc = B * B - 4.0 * A * C
-    if disc < 0.0:
-        return u1
-    u2 = (-B + np.sqrt(disc)) / (2.0 * A)
-    if u2 >= max(a, b):
-        return min(u2, u1)
-    return u1
-
-
-@njit(cache=True, inline="always")
-def _update_link(a: float, b: float, s: float, sa: float, sb: float, hx: float, hy: float) -> float:
-    """Godunov update with link-averaged slowness.
-
-    The cost is piecewise constant on cells, so the segment from a neighbour's
-    centre to this cell's centre runs half in each: one-sided updates use the
-    mean of the two slownesses, the two-sided one the mean over the three cells
-    its simplex touches (``s`` counted twice).
-    """
-    if a == _INF and b == _INF:
-        return _INF
-    ua = a + 0.5 * (s + sa) * hx
-    ub = b + 0.5 * (s + sb) * hy
-    u1 = min(ua, ub)
-    if a == _INF or b == _INF:
-        return u1
-    se = 0.25 * (2.0 * s + sa + sb)
-    wx = 1.0 / (hx * hx)
-    wy = 1.0 / (hy * hy)
-    A = wx + wy
-    B = -2.0 * (a * wx + b * wy)
-    C = a * a * wx + b * b * wy - se * se
-    disc = B * B - 4.0 * A * C
-    if disc < 0.0:
-        return u1
-    u2 = (-B + np.sqrt(disc)) / (2.0 * A)
-    if u2 >= max(a, b):
-        return min(u2, u1)
-    return u1
+#: Padding (cells of forbidden ground) around every working array.
+PAD = 2
+#: Neighbour offsets a change unlocks: the 4 axis neighbours first (all the
+#: 4-neighbour stencil reads), then the diagonals and the cells two steps along
+#: the axes (read by the 8-neighbour and second-order stencils).
+_OFF_I = np.array([-1, 1, 0, 0, -1, -1, 1, 1, -2, 2, 0, 0], dtype=np.int64)
+_OFF_J = np.array([0, 0, -1, 1, -1, 1, -1, 1, 0, 0, -2, 2], dtype=np.int64)
 
 
 @njit(cache=True)
-def _sweep_plain(
-    s: np.ndarray,
+def pad_cost(s: np.ndarray) -> np.ndarray:
+    """``s`` with ``PAD`` cells of ``inf`` (forbidden) on every side."""
+    ny, nx = s.shape
+    out = np.full((ny + 2 * PAD, nx + 2 * PAD), _INF)
+    out[PAD : PAD + ny, PAD : PAD + nx] = s
+    return out
+
+
+@njit(cache=True)
+def uniform_mask(sp: np.ndarray) -> np.ndarray:
+    """Cells of a padded cost map whose second-order stencil has uniform cost.
+
+    True where the 3x3 block and the cells two steps away along both axes all
+    have the cell's own (finite) cost.
+    """
+    ny, nx = sp.shape
+    out = np.zeros((ny, nx), dtype=np.bool_)
+    for i in range(PAD, ny - PAD):
+        for j in range(PAD, nx - PAD):
+            v = sp[i, j]
+            if v == _INF:
+                continue
+            ok = (
+                sp[i - 1, j - 1] == v
+                and sp[i - 1, j] == v
+                and sp[i - 1, j + 1] == v
+                and sp[i, j - 1] == v
+                and sp[i, j + 1] == v
+                and sp[i + 1, j - 1] == v
+                and sp[i + 1, j] == v
+                and sp[i + 1, j + 1] == v
+                and sp[i - 2, j] == v
+                and sp[i + 2, j] == v
+                and sp[i, j - 2] == v
+                and sp[i, j + 2] == v
+            )
+            out[i, j] = ok
+    return out
+
+
+@njit(cache=True, inline="always")
+def _godunov(a: float, b: float, s: float, hx: float, hy: float, wx: float, wy: float) -> float:
+    """4-neighbour Godunov update from the smaller x-neighbour ``a`` and y-neighbour ``b``.
+
+    ``wx = 1 / hx^2``, ``wy = 1 / hy^2`` (precomputed: no division here but one).
+    """
+    u1 = min(a + s * hx, b + s * hy)
+    if a == _INF or b == _INF:
+        return u1
+    # (u - a)^2 wx + (u - b)^2 wy = s^2, larger root
+    A = wx + wy
+    d = a - b
+    disc = s * s * A - wx * wy * d * d
+    if disc < 0.0:
+        return u1
+    u2 = (a * wx + b * wy + np.sqrt(disc)) / A
+    if u2 >= max(a, b):
+        return min(u2, u1)
+    return u1
+
+
+@njit(cache=True, inline="always")
+def _interior(
+    uA: float,
+    uD: float,
+    sc: float,
+    sA: float,
+    sD: float,
+    ha: float,
+    hb: float,
+    r: float,
+    best: float,
+) -> float:
+    """Improve ``best`` through an interior point of the segment A-D.
+
+    A is the axis neighbour at distance ``ha``, D the diagonal one (``hb``
+    further, perpendicular); u is linear along A-D. A point at fraction t from
+    A lies at distance sqrt(ha^2 + t^2 hb^2) from the centre; the segment to it
+    runs half in this cell and, for t <= 1/2, half in A, otherwise partly in
+    A and partly in D. With a uniform effective cost S the optimum is at
+    t = d ha / (hb sqrt(S^2 hb^2 - d^2)), d = uA - uD, with value
+    uA + (ha / hb) sqrt(S^2 hb^2 - d^2); ``r = ha / hb``.
+    """
+    if not (uD < uA) or uA == _INF:
+        return best
+    ad = uA - uD
+    if uD + 0.5 * (sc + min(sA, sD)) * ha >= best:
+        return best
+    sAe = 0.5 * (sc + sA)
+    den = sAe * sAe * hb * hb - ad * ad
+    if den > 0.0:
+        sq = np.sqrt(den)
+        lim = 1.0 if sA == sD else 0.5
+        if ad * ha < lim * hb * sq:
+            v = uA + r * sq
+            if v < best:
+                best = v
+        elif sA != sD:
+            v = uA - 0.5 * ad + sAe * np.sqrt(ha * ha + 0.25 * hb * hb)
+            if v < best:
+                best = v
+    if sA != sD and sD < _INF:
+        S = 0.5 * (sc + sD)
+        den = S * S * hb * hb - ad * ad
+        if den > 0.0:
+            t = ad * ha / (hb * np.sqrt(den))
+            if 0.5 < t < 1.0:
+                se = 0.5 * sc + (0.5 / t - 0.5) * sA + (1.0 - 0.5 / t) * sD
+                v = uA - t * ad + se * np.sqrt(ha * ha + t * t * hb * hb)
+                if v < best:
+                    best = v
+    return best
+
+
+@njit(cache=True, inline="always")
+def _diag(uD: float, sc: float, sD: float, sA1: float, sA2: float, hd: float, best: float) -> float:
+    """Straight diagonal step through the shared corner.
+
+    Not allowed between two forbidden cells (a wall drawn corner to corner
+    stays closed).
+    """
+    if uD < _INF and (sA1 < _INF or sA2 < _INF):
+        v = uD + 0.5 * (sc + sD) * hd
+        if v < best:
+            return v
+    return best
+
+
+@njit(cache=True, inline="always")
+def _update8(
+    uN: float,
+    uS: float,
+    uW: float,
+    uE: float,
+    uNW: float,
+    uNE: float,
+    uSW: float,
+    uSE: float,
+    sc: float,
+    sN: float,
+    sS: float,
+    sW: float,
+    sE: float,
+    sNW: float,
+    sNE: float,
+    sSW: float,
+    sSE: float,
+    hx: float,
+    hy: float,
+    hd: float,
+    rxy: float,
+    ryx: float,
+) -> float:
+    """First-order 8-neighbour update with link-averaged cost (``rxy = hx / hy``)."""
+    best = min(
+        min(uW + 0.5 * (sc + sW) * hx, uE + 0.5 * (sc + sE) * hx),
+        min(uN + 0.5 * (sc + sN) * hy, uS + 0.5 * (sc + sS) * hy),
+    )
+    best = _diag(uNW, sc, sNW, sN, sW, hd, best)
+    best = _diag(uNE, sc, sNE, sN, sE, hd, best)
+    best = _diag(uSW, sc, sSW, sS, sW, hd, best)
+    best = _diag(uSE, sc, sSE, sS, sE, hd, best)
+    best = _interior(uW, uNW, sc, sW, sNW, hx, hy, rxy, best)
+    best = _interior(uN, uNW, sc, sN, sNW, hy, hx, ryx, best)
+    best = _interior(uE, uNE, sc, sE, sNE, hx, hy, rxy, best)
+    best = _interior(uN, uNE, sc, sN, sNE, hy, hx, ryx, best)
+    best = _interior(uW, uSW, sc, sW, sSW, hx, hy, rxy, best)
+    best = _interior(uS, uSW, sc, sS, sSW, hy, hx, ryx, best)
+    best = _interior(uE, uSE, sc, sE, sSE, hx, hy, rxy, best)
+    best = _interior(uS, uSE, sc, sS, sSE, hy, hx, ryx, best)
+    return best
+
+
+@njit(cache=True, inline="always")
+def _second(
+    uW: float,
+    uWW: float,
+    uE: float,
+    uEE: float,
+    uN: float,
+    uNN: float,
+    uS: float,
+    uSS: float,
+    s: float,
+    hx: float,
+    hy: float,
+    wx: float,
+    wy: float,
+) -> float:
+    """Second-order 4-neighbour update (uniform cost over the stencil)."""
+    if uW <= uE:
+        a1 = uW
+        a2 = uWW
+    else:
+        a1 = uE
+        a2 = uEE
+    a = a1
+    ahx = hx
+    awx = wx
+    if a2 <= a1 and a1 < _INF:
+        a = (4.0 * a1 - a2) * (1.0 / 3.0)
+        ahx = hx * (2.0 / 3.0)
+        awx = wx * 2.25
+    if uN <= uS:
+        b1 = uN
+        b2 = uNN
+    else:
+        b1 = uS
+        b2 = uSS
+    b = b1
+    bhy = hy
+    bwy = wy
+    if b2 <= b1 and b1 < _INF:
+        b = (4.0 * b1 - b2) * (1.0 / 3.0)
+        bhy = hy * (2.0 / 3.0)
+        bwy = wy * 2.25
+    return _godunov(a, b, s, ahx, bhy, awx, bwy)
+
+
+@njit(cache=True)
+def _heap_decrease(
+    hk: np.ndarray, hb: np.ndarray, pos: np.ndarray, n: int, blk: int, key: float
+) -> int:
+    """Insert block ``blk`` with ``key`` or lower its key, in the indexed min-heap.
+
+    ``hk``/``hb`` hold keys and blocks of the heap's ``n`` entries, ``pos[blk]``
+    the entry of a block (-1 when absent). Returns the new size.
+    """
+    i = pos[blk]
+    if i < 0:
+        i = n
+        n += 1
+        hb[i] = blk
+    hk[i] = key
+    while i > 0:
+        p = (i - 1) >> 1
+        if hk[p] <= key:
+            break
+        hk[i] = hk[p]
+        hb[i] = hb[p]
+        pos[hb[i]] = i
+        i = p
+    hk[i] = key
+    hb[i] = blk
+    pos[blk] = i
+    return n
+
+
+@njit(cache=True)
+def _heap_pop(hk: np.ndarray, hb: np.ndarray, pos: np.ndarray, n: int) -> int:
+    """Remove the top entry (read hk[0], hb[0] first); returns the new size."""
+    pos[hb[0]] = -1
+    n -= 1
+    if n == 0:
+        return 0
+    key = hk[n]
+    blk = hb[n]
+    i = 0
+    while True:
+        c = 2 * i + 1
+        if c >= n:
+            break
+        if c + 1 < n and hk[c + 1] < hk[c]:
+            c += 1
+        if key <= hk[c]:
+            break
+        hk[i] = hk[c]
+        hb[i] = hb[c]
+        pos[hb[i]] = i
+        i = c
+    hk[i] = key
+    hb[i] = blk
+    pos[blk] = i
+    return n
+
+
+@njit(cache=True)
+def _sweep(
+    sp: np.ndarray,
+    uni: np.ndarray,
     hx: float,
     hy: float,
     u: np.ndarray,
     fixed: np.ndarray,
-    link: bool,
-    max_sweeps: int,
+    unl: np.ndarray,
+    accurate: bool,
+    block: int,
+    max_updates: int,
     tol: float,
     stats: np.ndarray,
 ) -> None:
-    """Plain first-order fast sweeping with locking, in place on ``u``.
+    """Block-ordered locking sweeps on padded arrays, in place on ``u``.
 
-    ``fixed`` cells keep their initial value. ``stats`` receives
-    (sweeps done, converged 0/1, largest decrease in the last sweep, cell updates).
+    The heap-cell method of Chacon and Vladimirsky (2012): the grid is cut into
+    ``block`` x ``block`` blocks; a heap orders the blocks with unlocked cells
+    by the smallest value that unlocked one of them; the top block is swept
+    (the four orderings in turn, locking as in Bak et al.) until none of its
+    cells is unlocked, and the blocks its changes reach are pushed. A block
+    as large as the grid is plain locking fast sweeping. Only decreases are
+    accepted, so ``u`` decreases monotonically to the fixed point of the
+    local update: ``_godunov`` (fast) or, in accurate mode, ``_second`` where
+    the cost is uniform over its stencil and ``_update8`` elsewhere.
+
+    ``unl`` holds the cells to visit first. ``stats`` receives (equivalent full
+    sweeps, converged, largest change in the last block sweep, cell updates).
     """
     ny, nx = u.shape
-    unlocked = np.zeros((ny, nx), dtype=np.bool_)
+    ni = ny - 2 * PAD
+    nj = nx - 2 * PAD
+    hd = np.sqrt(hx * hx + hy * hy)
+    wx = 1.0 / (hx * hx)
+    wy = 1.0 / (hy * hy)
+    rxy = hx / hy
+    ryx = hy / hx
+    nbi = (ni + block - 1) // block
+    nbj = (nj + block - 1) // block
+    nb = nbi * nbj
+    bid = np.full((ny, nx), -1, dtype=np.int64)
+    for i in range(ni):
+        for j in range(nj):
+            bid[i + PAD, j + PAD] = (i // block) * nbj + j // block
+    bcount = np.zeros(nb, dtype=np.int64)
+    hk = np.empty(nb)
+    hb = np.empty(nb, dtype=np.int64)
+    pos = np.full(nb, -1, dtype=np.int64)
+    nh = 0
     for i in range(ny):
         for j in range(nx):
-            if fixed[i, j] and u[i, j] < _INF:
-                if i > 0:
-                    unlocked[i - 1, j] = True
-                if i < ny - 1:
-                    unlocked[i + 1, j] = True
-                if j > 0:
-                    unlocked[i, j - 1] = True
-                if j < nx - 1:
-                    unlocked[i, j + 1] = True
-    sweeps = 0
-    converged = 0
-    last_change = 0.0
+            if unl[i, j]:
+                k = bid[i, j]
+                if k < 0:
+                    unl[i, j] = False
+                    continue
+                bcount[k] += 1
+    for k in range(nb):
+        if bcount[k] > 0:
+            nh = _heap_decrease(hk, hb, pos, nh, k, 0.0)
+    scanned = 0
     updates = 0
-    idle = 0
-    while sweeps < max_sweeps:
-        d = sweeps % 4
-        di = 1 if d == 0 or d == 1 else -1
-        dj = 1 if d == 0 or d == 2 else -1
-        i0 = 0 if di == 1 else ny - 1
-        j0 = 0 if dj == 1 else nx - 1
-        change = 0.0
-        any_unlocked = False
-        for ii in range(ny):
-            i = i0 + di * ii
-            for jj in range(nx):
-                j = j0 + dj * jj
-                if not unlocked[i, j]:
-                    continue
-                unlocked[i, j] = False
-                if fixed[i, j]:
-                    continue
-                sij = s[i, j]
-                if sij == _INF:
-                    continue
-                a = _INF
-                sa = sij
-                if j > 0:
-                    a = u[i, j - 1]
-                    sa = s[i, j - 1]
-                if j < nx - 1 and u[i, j + 1] < a:
-                    a = u[i, j + 1]
-                    sa = s[i, j + 1]
-                b = _INF
-                sb = sij
-                if i > 0:
-                    b = u[i - 1, j]
-                    sb = s[i - 1, j]
-                if i < ny - 1 and u[i + 1, j] < b:
-                    b = u[i + 1, j]
-                    sb = s[i + 1, j]
-                if link:
-                    new = _update_link(a, b, sij, sa, sb, hx, hy)
-                else:
-                    new = _update_plain(a, b, sij, hx, hy)
-                updates += 1
-                old = u[i, j]
-                if new < old - tol * (1.0 + new):
-                    u[i, j] = new
+    last_change = 0.0
+    converged = 1
+    while nh > 0:
+        b = hb[0]
+        nh = _heap_pop(hk, hb, pos, nh)
+        if bcount[b] == 0:
+            continue
+        r0 = PAD + (b // nbj) * block
+        r1 = min(r0 + block, PAD + ni)
+        c0 = PAD + (b % nbj) * block
+        c1 = min(c0 + block, PAD + nj)
+        d = 0
+        while bcount[b] > 0:
+            di = 1 if d == 0 or d == 1 else -1
+            dj = 1 if d == 0 or d == 2 else -1
+            d = (d + 1) % 4
+            i0 = r0 if di == 1 else r1 - 1
+            j0 = c0 if dj == 1 else c1 - 1
+            change = 0.0
+            scanned += (r1 - r0) * (c1 - c0)
+            for ii in range(r1 - r0):
+                i = i0 + di * ii
+                for jj in range(c1 - c0):
+                    j = j0 + dj * jj
+                    if not unl[i, j]:
+                        continue
+                    unl[i, j] = False
+                    bcount[b] -= 1
+                    if fixed[i, j]:
+                        continue
+                    sc = sp[i, j]
+                    if sc == _INF:
+                        continue
+                    if not accurate:
+                        new = _godunov(
+                            min(u[i, j - 1], u[i, j + 1]),
+                            min(u[i - 1, j], u[i + 1, j]),
+                            sc,
+                            hx,
+                            hy,
+                            wx,
+                            wy,
+                        )
+                    elif uni[i, j]:
+                        new = _second(
+                            u[i, j - 1],
+                            u[i, j - 2],
+                            u[i, j + 1],
+                            u[i, j + 2],
+                            u[i - 1, j],
+                            u[i - 2, j],
+                            u[i + 1, j],
+                            u[i + 2, j],
+                            sc,
+                            hx,
+                            hy,
+                            wx,
+                            wy,
+                        )
+                    else:
+                        new = _update8(
+                            u[i - 1, j],
+                            u[i + 1, j],
+                            u[i, j - 1],
+                            u[i, j + 1],
+                            u[i - 1, j - 1],
+                            u[i - 1, j + 1],
+                            u[i + 1, j - 1],
+                            u[i + 1, j + 1],
+                            sc,
+                            sp[i - 1, j],
+                            sp[i + 1, j],
+                            sp[i, j - 1],
+                            sp[i, j + 1],
+                            sp[i - 1, j - 1],
+                            sp[i - 1, j + 1],
+                            sp[i + 1, j - 1],
+                            sp[i + 1, j + 1],
+                            hx,
+                            hy,
+                            hd,
+                            rxy,
+                            ryx,
+                        )
+                    updates += 1
+                    old = u[i, j]
+                    if not new < old - tol * (1.0 + new):
+                        continue
                     dec = old - new if old < _INF else _INF
                     if dec > change:
                         change = dec
-                    any_unlocked = True
-                    if i > 0:
-                        unlocked[i - 1, j] = True
-                    if i < ny - 1:
-                        unlocked[i + 1, j] = True
-                    if j > 0:
-                        unlocked[i, j - 1] = True
-                    if j < nx - 1:
-                        unlocked[i, j + 1] = True
-        sweeps += 1
-        last_change = change
-        if not any_unlocked:
-            idle += 1
-            # every direction saw nothing to do: the fixed point is reached
-            if idle >= 1:
-                converged = 1
-                break
-        else:
-            idle = 0
-    stats[0] = sweeps
+                    u[i, j] = new
+                    # unlock the neighbours that can depend on this cell: those
+                    # above its new value (8 around; in accurate mode also the
+                    # cells two steps along the axes, for the second-order stencil)
+                    for q in range(12 if accurate else 4):
+                        ia = i + _OFF_I[q]
+                        jc = j + _OFF_J[q]
+                        if unl[ia, jc] or not u[ia, jc] > new:
+                            continue
+                        k = bid[ia, jc]
+                        if k < 0:
+                            continue
+                        unl[ia, jc] = True
+                        bcount[k] += 1
+                        if k != b and (pos[k] < 0 or new < hk[pos[k]]):
+                            nh = _heap_decrease(hk, hb, pos, nh, k, new)
+            last_change = change
+        if updates > max_updates:
+            converged = 0
+            break
+    stats[0] += scanned / (4.0 * ni * nj)
     stats[1] = converged
     stats[2] = last_change
-    stats[3] = updates
+    stats[3] += updates
 
 
 @njit(cache=True)
 def _init_source(
-    s: np.ndarray,
+    sp: np.ndarray,
     hx: float,
     hy: float,
     x0: float,
@@ -210,237 +522,115 @@ def _init_source(
     radius: float,
     u: np.ndarray,
     fixed: np.ndarray,
-) -> float:
-    """Exact initialisation around a point source, in place.
+    unl: np.ndarray,
+) -> None:
+    """Exact initialisation around a point source, in place (padded arrays).
 
-    Cells within ``radius`` metres of the source get ``u = s0 * distance`` and
-    are fixed, provided the whole disc has the source's slowness (the local
-    solution is then exact); otherwise only the cells whose centre is within
-    one cell diagonal are set that way. Returns ``s0``.
+    ``(x0, y0)``: source in metres from the centre of (unpadded) cell (0, 0).
+    Cells within ``radius`` metres get ``u = s0 * distance`` and are fixed,
+    the radius shrunk so that the disc keeps one cell diagonal clear of any
+    cell with another cost than the source cell's ``s0`` (at least the cells
+    within one cell diagonal are set). Their neighbours are unlocked.
     """
     ny, nx = u.shape
-    ic = min(max(int(np.floor(y0 / hy + 0.5)), 0), ny - 1)
-    jc = min(max(int(np.floor(x0 / hx + 0.5)), 0), nx - 1)
-    s0 = s[ic, jc]
+    ic = min(max(int(np.floor(y0 / hy + 0.5)), 0), ny - 2 * PAD - 1) + PAD
+    jc = min(max(int(np.floor(x0 / hx + 0.5)), 0), nx - 2 * PAD - 1) + PAD
+    s0 = sp[ic, jc]
     ri = int(np.ceil(radius / hy)) + 1
     rj = int(np.ceil(radius / hx)) + 1
-    uniform = True
+    # the exact solution holds in the largest disc of uniform cost: shrink the
+    # radius to clear the nearest cell of another cost by one cell diagonal
+    hdiag = np.sqrt(hx * hx + hy * hy)
+    rad = radius
     for i in range(max(ic - ri, 0), min(ic + ri + 1, ny)):
         for j in range(max(jc - rj, 0), min(jc + rj + 1, nx)):
-            dx = j * hx - x0
-            dy = i * hy - y0
-            if dx * dx + dy * dy <= radius * radius and s[i, j] != s0:
-                uniform = False
-    rad = radius if uniform else np.sqrt(hx * hx + hy * hy) * 0.999
-    for i in range(max(ic - ri, 0), min(ic + ri + 1, ny)):
-        for j in range(max(jc - rj, 0), min(jc + rj + 1, nx)):
-            dx = j * hx - x0
-            dy = i * hy - y0
+            if sp[i, j] != s0:
+                dx = (j - PAD) * hx - x0
+                dy = (i - PAD) * hy - y0
+                rad = min(rad, np.sqrt(dx * dx + dy * dy) - hdiag)
+    if rad < hdiag:
+        rad = hdiag * 0.999
+    ri = max(ri, 2)
+    rj = max(rj, 2)
+    for i in range(max(ic - ri, PAD), min(ic + ri + 1, ny - PAD)):
+        for j in range(max(jc - rj, PAD), min(jc + rj + 1, nx - PAD)):
+            dx = (j - PAD) * hx - x0
+            dy = (i - PAD) * hy - y0
             d2 = dx * dx + dy * dy
-            if (d2 <= rad * rad or (i == ic and j == jc)) and s[i, j] < _INF:
+            if (d2 <= rad * rad or (i == ic and j == jc)) and sp[i, j] < _INF:
                 u[i, j] = s0 * np.sqrt(d2)
                 fixed[i, j] = True
-    return s0
+                for a in range(-2, 3):
+                    for b in range(-2, 3):
+                        unl[i + a, j + b] = True
 
 
 @njit(cache=True)
 def solve_one(
-    s: np.ndarray,
+    sp: np.ndarray,
+    uni: np.ndarray,
     hx: float,
     hy: float,
     x0: float,
     y0: float,
     accurate: bool,
     init_radius: float,
-    max_sweeps: int,
+    block: int,
+    max_updates: int,
     tol: float,
     out: np.ndarray,
     stats: np.ndarray,
 ) -> None:
-    """Solve one point source into ``out`` (u, cost units).
+    """Solve one point source into ``out`` (unpadded, cost units).
 
-    ``accurate=False``: plain first-order sweeping (the paper's scheme).
-    ``accurate=True``: link-averaged slowness, then second-order sweeps on the
-    converged first-order field. ``stats`` receives (sweeps, converged,
-    last change, cell updates).
+    ``sp``: padded cost (:func:`pad_cost`), ``uni``: its :func:`uniform_mask`
+    (used in accurate mode). ``stats`` receives (sweeps, converged, last
+    change, cell updates).
     """
-    ny, nx = s.shape
+    ny, nx = sp.shape
+    u = np.full((ny, nx), _INF)
     fixed = np.zeros((ny, nx), dtype=np.bool_)
-    out[:, :] = _INF
+    unl = np.zeros((ny, nx), dtype=np.bool_)
     stats[:] = 0.0
-    _init_source(s, hx, hy, x0, y0, init_radius, out, fixed)
-    _sweep_plain(s, hx, hy, out, fixed, accurate, max_sweeps, tol, stats)
-    if accurate:
-        conv1 = stats[1]
-        _sweep_second(s, hx, hy, out, fixed, True, max_sweeps, tol, stats)
-        stats[1] = min(conv1, stats[1])
+    _init_source(sp, hx, hy, x0, y0, init_radius if accurate else 0.0, u, fixed, unl)
+    _sweep(sp, uni, hx, hy, u, fixed, unl, accurate, block, max_updates, tol, stats)
+    out[:, :] = u[PAD : ny - PAD, PAD : nx - PAD]
 
 
 @njit(cache=True, parallel=True)
 def solve_many(
-    s: np.ndarray,
+    sp: np.ndarray,
+    uni: np.ndarray,
     hx: float,
     hy: float,
     src_xy: np.ndarray,
     accurate: bool,
     init_radius: float,
-    max_sweeps: int,
+    block: int,
+    max_updates: int,
     tol: float,
     out: np.ndarray,
     stats: np.ndarray,
 ) -> None:
     """Solve ``len(src_xy)`` independent sources in parallel threads.
 
-    ``src_xy``: (n, 2) source positions (x, y) in metres in the kernel frame;
-    ``out``: (n, ny, nx); ``stats``: (n, 4).
+    ``src_xy``: (n, 2) source positions (x, y) in metres; ``out``: (n, ny, nx)
+    unpadded; ``stats``: (n, 4).
     """
     n = src_xy.shape[0]
     for k in prange(n):
         solve_one(
-            s,
+            sp,
+            uni,
             hx,
             hy,
             src_xy[k, 0],
             src_xy[k, 1],
             accurate,
             init_radius,
-            max_sweeps,
+            block,
+            max_updates,
             tol,
             out[k],
             stats[k],
         )
-
-
-@njit(cache=True)
-def _sweep_second(
-    s: np.ndarray,
-    hx: float,
-    hy: float,
-    u: np.ndarray,
-    fixed: np.ndarray,
-    link: bool,
-    max_sweeps: int,
-    tol: float,
-    stats: np.ndarray,
-) -> None:
-    """Second-order sweeps on a converged first-order field, in place.
-
-    One-sided second-order differences (as order-2 fast marching) where the two
-    upwind cells are monotone, first order elsewhere; locking as above. Cells
-    may go up or down; the iteration stops when no cell moves by more than
-    ``tol`` (relative) or after ``max_sweeps``.
-    """
-    ny, nx = u.shape
-    unlocked = np.ones((ny, nx), dtype=np.bool_)
-    sweeps = 0
-    converged = 0
-    last_change = 0.0
-    updates = 0
-    while sweeps < max_sweeps:
-        d = sweeps % 4
-        di = 1 if d == 0 or d == 1 else -1
-        dj = 1 if d == 0 or d == 2 else -1
-        i0 = 0 if di == 1 else ny - 1
-        j0 = 0 if dj == 1 else nx - 1
-        change = 0.0
-        any_unlocked = False
-        for ii in range(ny):
-            i = i0 + di * ii
-            for jj in range(nx):
-                j = j0 + dj * jj
-                if not unlocked[i, j]:
-                    continue
-                unlocked[i, j] = False
-                if fixed[i, j]:
-                    continue
-                sij = s[i, j]
-                if sij == _INF:
-                    continue
-                # x axis
-                a = _INF
-                ahx = hx
-                a1 = _INF
-                sa = sij
-                if j > 0:
-                    a1 = u[i, j - 1]
-                    a = a1
-                    sa = s[i, j - 1]
-                    if j > 1 and u[i, j - 2] <= a1 and s[i, j - 1] == sij and s[i, j - 2] == sij:
-                        a = (4.0 * a1 - u[i, j - 2]) / 3.0
-                        ahx = 2.0 * hx / 3.0
-                if j < nx - 1 and u[i, j + 1] < a1:
-                    a1 = u[i, j + 1]
-                    a = a1
-                    ahx = hx
-                    sa = s[i, j + 1]
-                    if (
-                        j < nx - 2
-                        and u[i, j + 2] <= a1
-                        and s[i, j + 1] == sij
-                        and s[i, j + 2] == sij
-                    ):
-                        a = (4.0 * a1 - u[i, j + 2]) / 3.0
-                        ahx = 2.0 * hx / 3.0
-                b = _INF
-                bhy = hy
-                b1 = _INF
-                sb = sij
-                if i > 0:
-                    b1 = u[i - 1, j]
-                    b = b1
-                    sb = s[i - 1, j]
-                    if i > 1 and u[i - 2, j] <= b1 and s[i - 1, j] == sij and s[i - 2, j] == sij:
-                        b = (4.0 * b1 - u[i - 2, j]) / 3.0
-                        bhy = 2.0 * hy / 3.0
-                if i < ny - 1 and u[i + 1, j] < b1:
-                    b1 = u[i + 1, j]
-                    b = b1
-                    bhy = hy
-                    sb = s[i + 1, j]
-                    if (
-                        i < ny - 2
-                        and u[i + 2, j] <= b1
-                        and s[i + 1, j] == sij
-                        and s[i + 2, j] == sij
-                    ):
-                        b = (4.0 * b1 - u[i + 2, j]) / 3.0
-                        bhy = 2.0 * hy / 3.0
-                if link:
-                    new = _update_link(a, b, sij, sa, sb, ahx, bhy)
-                else:
-                    new = _update_plain(a, b, sij, ahx, bhy)
-                updates += 1
-                old = u[i, j]
-                if new == _INF:
-                    continue
-                diff = abs(new - old)
-                if diff > tol * (1.0 + new):
-                    u[i, j] = new
-                    if diff > change:
-                        change = diff
-                    any_unlocked = True
-                    if i > 0:
-                        unlocked[i - 1, j] = True
-                    if i < ny - 1:
-                        unlocked[i + 1, j] = True
-                    if j > 0:
-                        unlocked[i, j - 1] = True
-                    if j < nx - 1:
-                        unlocked[i, j + 1] = True
-                    if i > 1:
-                        unlocked[i - 2, j] = True
-                    if i < ny - 2:
-                        unlocked[i + 2, j] = True
-                    if j > 1:
-                        unlocked[i, j - 2] = True
-                    if j < nx - 2:
-                        unlocked[i, j + 2] = True
-        sweeps += 1
-        last_change = change
-        if not any_unlocked:
-            converged = 1
-            break
-    stats[0] += sweeps
-    stats[1] = converged
-    stats[2] = last_change
-    stats[3] += updates

@@ -12,83 +12,64 @@ from numba import njit
 _INF = np.inf
 
 
-@njit(cache=True, inline="always")
-def _cell_grad(u: np.ndarray, i: int, j: int, hx: float, hy: float) -> tuple[float, float]:
-    """Upwind gradient of ``u`` at cell (i, j): (du/dx, du/dy), per metre.
-
-    Each component is taken towards the neighbour with the smaller ``u`` when
-    that neighbour is lower than the cell (the side the front came from), and
-    is zero otherwise.
-    """
-    ny, nx = u.shape
-    uc = u[i, j]
-    gx = 0.0
-    a = _INF
-    sgn = 0.0
-    if j > 0 and u[i, j - 1] < a:
-        a = u[i, j - 1]
-        sgn = 1.0
-    if j < nx - 1 and u[i, j + 1] < a:
-        a = u[i, j + 1]
-        sgn = -1.0
-    if a < uc and uc < _INF:
-        gx = sgn * (uc - a) / hx
-    gy = 0.0
-    b = _INF
-    sgn = 0.0
-    if i > 0 and u[i - 1, j] < b:
-        b = u[i - 1, j]
-        sgn = 1.0
-    if i < ny - 1 and u[i + 1, j] < b:
-        b = u[i + 1, j]
-        sgn = -1.0
-    if b < uc and uc < _INF:
-        gy = sgn * (uc - b) / hy
-    return gx, gy
-
-
 @njit(cache=True)
-def _grad_at(u: np.ndarray, r: float, c: float, hx: float, hy: float) -> tuple[float, float]:
-    """Bilinear interpolation of the cell upwind gradients at (r, c).
+def _interp(u: np.ndarray, r: float, c: float, strict: bool) -> float:
+    """Bilinear interpolation of ``u`` at (r, c).
 
-    Cells with infinite ``u`` (forbidden or unreached) are left out of the
-    interpolation and the weights renormalised.
+    ``strict``: ``inf`` unless all four corners are reached (near a wall the
+    interpolant would otherwise lean on one side only and invent a cheap
+    corridor along the wall). Otherwise unreached corners are left out and the
+    weights renormalised; ``inf`` when the cell containing (r, c) is unreached.
     """
     ny, nx = u.shape
-    i0 = int(np.floor(r))
-    j0 = int(np.floor(c))
-    fr = r - i0
-    fc = c - j0
-    gx = 0.0
-    gy = 0.0
+    ic = min(max(int(np.floor(r + 0.5)), 0), ny - 1)
+    jc = min(max(int(np.floor(c + 0.5)), 0), nx - 1)
+    if u[ic, jc] == _INF:
+        return _INF
+    i0 = min(max(int(np.floor(r)), 0), ny - 1)
+    j0 = min(max(int(np.floor(c)), 0), nx - 1)
+    fr = min(max(r - i0, 0.0), 1.0)
+    fc = min(max(c - j0, 0.0), 1.0)
+    acc = 0.0
     wsum = 0.0
     for di in range(2):
-        ii = i0 + di
-        if ii < 0 or ii >= ny:
-            continue
+        ii = min(i0 + di, ny - 1)
         wr = fr if di == 1 else 1.0 - fr
         for dj in range(2):
-            jj = j0 + dj
-            if jj < 0 or jj >= nx:
-                continue
-            if u[ii, jj] == _INF:
-                continue
+            jj = min(j0 + dj, nx - 1)
             w = wr * (fc if dj == 1 else 1.0 - fc)
             if w <= 0.0:
                 continue
-            ax, ay = _cell_grad(u, ii, jj, hx, hy)
-            gx += w * ax
-            gy += w * ay
+            if u[ii, jj] == _INF:
+                if strict:
+                    return _INF
+                continue
+            acc += w * u[ii, jj]
             wsum += w
-    if wsum > 0.0:
-        gx /= wsum
-        gy /= wsum
-    return gx, gy
+    return acc / wsum if wsum > 0.0 else u[ic, jc]
+
+
+@njit(cache=True)
+def _segment_cost(
+    s: np.ndarray, hx: float, hy: float, r0: float, c0: float, r1: float, c1: float
+) -> float:
+    """Cost of the straight segment over the cell-wise cost (pieces of 1/20 cell)."""
+    ny, nx = s.shape
+    seg = np.sqrt(((c1 - c0) * hx) ** 2 + ((r1 - r0) * hy) ** 2)
+    m = max(int(np.ceil(20.0 * max(abs(r1 - r0), abs(c1 - c0)))), 1)
+    acc = 0.0
+    for q in range(m):
+        t = (q + 0.5) / m
+        i = min(max(int(np.floor(r0 + t * (r1 - r0) + 0.5)), 0), ny - 1)
+        j = min(max(int(np.floor(c0 + t * (c1 - c0) + 0.5)), 0), nx - 1)
+        acc += s[i, j]
+    return acc * seg / m
 
 
 @njit(cache=True)
 def backtrack(
     u: np.ndarray,
+    s: np.ndarray,
     hx: float,
     hy: float,
     r_start: float,
@@ -96,84 +77,127 @@ def backtrack(
     r_src: float,
     c_src: float,
     step_cells: float,
+    n_dirs: int,
     max_points: int,
     out: np.ndarray,
 ) -> int:
-    """Follow ``-grad u`` from (r_start, c_start) down to the source.
+    """Walk from (r_start, c_start) down the cost field to the source.
 
-    Heun (RK2) steps of ``step_cells`` (in units of the smaller spacing) along
-    the normalised interpolated upwind gradient. Where the interpolated
-    gradient vanishes or would climb, or would enter an unreached cell, the
-    step goes to the centre of the lowest of the 8 neighbouring cells instead
-    (discrete descent), so the walk always terminates. Stops within one cell
-    of the source and appends the source itself.
+    Each step is the local optimal control: among ``n_dirs`` directions, the
+    point y at ``step_cells`` (cells of the smaller spacing) from the current
+    point x minimising ``u~(y) + cost(x -> y)``, with ``u~`` the bilinear
+    interpolant of ``u`` and the segment's cost integrated over the cell-wise
+    cost map (``inf`` = forbidden, so steps never cut a wall's corner). This
+    is the dynamic-programming principle the solver's fixed point satisfies,
+    so the walk follows the same geodesics as ``u``, diagonal corridors of
+    corner-touching cells included. Where no point of the circle descends
+    (the interpolant is only trusted where its four corners are reached), the
+    centres of the current and the 8 neighbouring cells are the candidates
+    (exact values), which carries the walk along walls and through one-cell
+    gaps. Every step lowers ``u``, so the walk terminates. Stops within
+    1.5 steps of the source and appends the source itself.
 
     Writes (row, col) points into ``out`` (max_points, 2); returns the number
-    written, or -1 if ``max_points`` was not enough.
+    written, -1 if ``max_points`` was not enough, or ``-(n + 2)`` when the walk
+    got stuck after ``n`` points (the last one is where).
     """
     ny, nx = u.shape
     hmin = min(hx, hy)
-    ds = step_cells * hmin
+    rho = step_cells * hmin
+    dr = rho / hy
+    dc = rho / hx
     r = r_start
     c = c_start
     n = 0
     out[n, 0] = r
     out[n, 1] = c
     n += 1
+    cur = _interp(u, r, c, False)
+    vals = np.empty(n_dirs)
     while True:
         dxs = (c - c_src) * hx
         dys = (r - r_src) * hy
-        if dxs * dxs + dys * dys <= (1.0 * hmin) ** 2:
-            break
-        if n >= max_points - 1:
+        d2 = dxs * dxs + dys * dys
+        if d2 <= (1.5 * rho) ** 2:
+            if _segment_cost(s, hx, hy, r, c, r_src, c_src) < _INF:
+                break
+        elif d2 <= (12.0 * hmin) ** 2:
+            # close to the source: finish straight when the segment costs what
+            # u says (inside the exact-initialisation disc it does)
+            if _segment_cost(s, hx, hy, r, c, r_src, c_src) <= cur * (1.0 + 1e-6):
+                break
+        if n >= max_points - 2:
             return -1
+        bv = _INF
+        br = -1.0
+        bc = -1.0
+        # points on a circle of radius rho, where the interpolant is reliable
+        kb = -1
+        for k in range(n_dirs):
+            vals[k] = _INF
+            a = 2.0 * np.pi * k / n_dirs
+            rn = r + dr * np.sin(a)
+            cn = c + dc * np.cos(a)
+            if rn < 0.0 or rn > ny - 1.0 or cn < 0.0 or cn > nx - 1.0:
+                continue
+            un = _interp(u, rn, cn, True)
+            if not un < cur:
+                continue
+            v = un + _segment_cost(s, hx, hy, r, c, rn, cn)
+            vals[k] = v
+            if v < bv:
+                bv = v
+                br = rn
+                bc = cn
+                kb = k
+        if kb >= 0:
+            # refine the direction between the neighbours of the best one
+            vm = vals[(kb - 1) % n_dirs]
+            vp = vals[(kb + 1) % n_dirs]
+            den = vm - 2.0 * bv + vp
+            if vm < _INF and vp < _INF and den > 0.0:
+                off = 0.5 * (vm - vp) / den
+                if -1.0 < off < 1.0:
+                    a = 2.0 * np.pi * (kb + off) / n_dirs
+                    rn = r + dr * np.sin(a)
+                    cn = c + dc * np.cos(a)
+                    if 0.0 <= rn <= ny - 1.0 and 0.0 <= cn <= nx - 1.0:
+                        un = _interp(u, rn, cn, True)
+                        if un < cur:
+                            v = un + _segment_cost(s, hx, hy, r, c, rn, cn)
+                            if v < bv:
+                                bv = v
+                                br = rn
+                                bc = cn
+        # where no such point descends (next to walls, in one-cell gaps): the
+        # centres of the current cell and its 8 neighbours (exact values; no
+        # diagonal move between two forbidden cells)
         ic = min(max(int(np.floor(r + 0.5)), 0), ny - 1)
         jc = min(max(int(np.floor(c + 0.5)), 0), nx - 1)
-        gx, gy = _grad_at(u, r, c, hx, hy)
-        g = np.sqrt(gx * gx + gy * gy)
-        moved = False
-        if g > 0.0:
-            # predictor
-            rm = r - ds * gy / g / hy
-            cm = c - ds * gx / g / hx
-            rm = min(max(rm, 0.0), ny - 1.0)
-            cm = min(max(cm, 0.0), nx - 1.0)
-            gx2, gy2 = _grad_at(u, rm, cm, hx, hy)
-            gxa = 0.5 * (gx + gx2)
-            gya = 0.5 * (gy + gy2)
-            ga = np.sqrt(gxa * gxa + gya * gya)
-            if ga > 0.0:
-                rn = min(max(r - ds * gya / ga / hy, 0.0), ny - 1.0)
-                cn = min(max(c - ds * gxa / ga / hx, 0.0), nx - 1.0)
-                inn = min(max(int(np.floor(rn + 0.5)), 0), ny - 1)
-                jnn = min(max(int(np.floor(cn + 0.5)), 0), nx - 1)
-                # accept when the new cell is reached and not higher than
-                # the current one (a descent across cells)
-                if u[inn, jnn] < _INF and u[inn, jnn] <= u[ic, jc] + 1e-12:
-                    r = rn
-                    c = cn
-                    moved = True
-        if not moved:
-            best = u[ic, jc]
-            bi = -1
-            bj = -1
-            for di in range(-1, 2):
-                for dj in range(-1, 2):
-                    if di == 0 and dj == 0:
-                        continue
-                    ii = ic + di
-                    jj = jc + dj
-                    if ii < 0 or ii >= ny or jj < 0 or jj >= nx:
-                        continue
-                    if u[ii, jj] < best:
-                        best = u[ii, jj]
-                        bi = ii
-                        bj = jj
-            if bi < 0:
-                # local minimum that is not the source: stop here
-                break
-            r = float(bi)
-            c = float(bj)
+        for di in range(-1 if kb < 0 else 2, 2):
+            for dj in range(-1, 2):
+                ii = ic + di
+                jj = jc + dj
+                if ii < 0 or ii >= ny or jj < 0 or jj >= nx:
+                    continue
+                un = u[ii, jj]
+                if not un < cur:
+                    continue
+                if di != 0 and dj != 0 and s[ic + di, jc] == _INF and s[ic, jc + dj] == _INF:
+                    continue
+                v = un + _segment_cost(s, hx, hy, r, c, float(ii), float(jj))
+                if v < bv:
+                    bv = v
+                    br = float(ii)
+                    bc = float(jj)
+        if br < 0.0:
+            # a local minimum that is not the source: report where
+            return -(n + 2)
+        r = br
+        c = bc
+        cur = _interp(u, r, c, True)
+        if cur == _INF:
+            cur = _interp(u, r, c, False)
         out[n, 0] = r
         out[n, 1] = c
         n += 1
@@ -247,3 +271,70 @@ def mark_cells(pts: np.ndarray, footprint: int, sub: float, mask: np.ndarray) ->
                     jj = j + dj
                     if 0 <= jj < nx:
                         mask[ii, jj] = True
+
+
+@njit(cache=True)
+def refine_polyline(
+    s: np.ndarray, hx: float, hy: float, pts: np.ndarray, passes: int, step0: float
+) -> np.ndarray:
+    """Shorten a path's cost by string pulling and local vertex moves.
+
+    Over a piecewise-constant cost the geodesic is straight inside each cell
+    class and bends only at interfaces. Each pass (1) drops every interior
+    vertex whose two segments cost no less than the direct one, and (2) moves
+    each remaining interior vertex by ``step`` cells in one of 8 directions
+    when that lowers the cost of its two segments; ``step`` halves every pass
+    from ``step0``. The endpoints stay. Returns the new (m, 2) polyline, whose
+    cost is never higher than the input's.
+    """
+    ny, nx = s.shape
+    n = pts.shape[0]
+    cur = pts.copy()
+    step = step0
+    for _ in range(passes):
+        # (1) string pulling
+        out = np.empty_like(cur)
+        out[0] = cur[0]
+        m = 1
+        k = 1
+        while k < n - 1:
+            a0 = out[m - 1, 0]
+            a1 = out[m - 1, 1]
+            via = _segment_cost(s, hx, hy, a0, a1, cur[k, 0], cur[k, 1]) + _segment_cost(
+                s, hx, hy, cur[k, 0], cur[k, 1], cur[k + 1, 0], cur[k + 1, 1]
+            )
+            direct = _segment_cost(s, hx, hy, a0, a1, cur[k + 1, 0], cur[k + 1, 1])
+            if direct > via * (1.0 + 1e-12):
+                out[m] = cur[k]
+                m += 1
+            k += 1
+        out[m] = cur[n - 1]
+        m += 1
+        cur = out[:m].copy()
+        n = m
+        # (2) vertex moves
+        for k in range(1, n - 1):
+            r0 = cur[k - 1, 0]
+            c0 = cur[k - 1, 1]
+            r2 = cur[k + 1, 0]
+            c2 = cur[k + 1, 1]
+            best = _segment_cost(s, hx, hy, r0, c0, cur[k, 0], cur[k, 1]) + _segment_cost(
+                s, hx, hy, cur[k, 0], cur[k, 1], r2, c2
+            )
+            br = cur[k, 0]
+            bc = cur[k, 1]
+            for q in range(8):
+                a = 0.25 * np.pi * q
+                rn = min(max(cur[k, 0] + step * np.sin(a), 0.0), ny - 1.0)
+                cn = min(max(cur[k, 1] + step * np.cos(a), 0.0), nx - 1.0)
+                v = _segment_cost(s, hx, hy, r0, c0, rn, cn) + _segment_cost(
+                    s, hx, hy, rn, cn, r2, c2
+                )
+                if v < best:
+                    best = v
+                    br = rn
+                    bc = cn
+            cur[k, 0] = br
+            cur[k, 1] = bc
+        step *= 0.5
+    return cur

@@ -12,13 +12,15 @@ Two modes (see :mod:`swarm.geodesic._kernels` for the numerics):
     Plain first-order Godunov fast sweeping (Zhao 2005), the scheme the
     coverage paper uses.
 ``"accurate"`` (default)
-    Exact initialisation around the source, link-averaged slowness across cost
-    interfaces and second-order one-sided stencils inside uniform regions.
+    Exact initialisation around the source, a first-order 8-neighbour update
+    that charges each step with the cells it crosses (so water that is a chain
+    of corner-touching cells stays connected), and second-order one-sided
+    stencils where the cost is uniform.
 
 Many sources are solved at once in parallel threads (one source per thread).
-Anisotropic costs: the local update is one numba function per mode
-(``_update_plain``/``_update_link``); a direction-dependent cost plugs in as a
-further mode with its own local solver and the same sweeping driver.
+The local updates are scalar numba functions (``_godunov``, ``_update8``,
+``_second``) called by one locking sweep driver (``_sweep``); a new cost model
+(e.g. direction-dependent) is a further local update plugged into the driver.
 """
 
 from __future__ import annotations
@@ -91,9 +93,10 @@ def solve_eikonal(
     *,
     spacing: tuple[float, float] = (1.0, 1.0),
     mode: Mode = "accurate",
-    init_radius_cells: float = 5.0,
-    max_rounds: int = 2000,
+    init_radius_cells: float = 10.0,
+    max_rounds: float = 2000.0,
     tol: float = 1e-9,
+    block: int = 16,
 ) -> EikonalResult:
     """Geodesic cost fields from point sources by fast sweeping.
 
@@ -108,12 +111,17 @@ def solve_eikonal(
         Metres between column centres and between row centres.
     mode : {"accurate", "fast"}
     init_radius_cells : float
-        Radius (cells) of the exact initialisation disc in ``"accurate"`` mode,
-        used when the disc has uniform cost.
-    max_rounds : int
-        Upper bound on rounds of four sweeps.
+        Largest radius (cells) of the exact initialisation disc in
+        ``"accurate"`` mode; the disc shrinks to stay inside the source's
+        region of uniform cost.
+    max_rounds : float
+        Work budget, in rounds of four full-grid sweeps (cell updates up to
+        ``4 * max_rounds * rows * cols``).
     tol : float
         Relative change below which a cell counts as unchanged.
+    block : int
+        Side (cells) of the blocks of the heap-cell ordering; a block at least
+        as large as the grid gives plain locking fast sweeping.
 
     Returns
     -------
@@ -133,6 +141,8 @@ def solve_eikonal(
     hx, hy = (float(spacing[0]), float(spacing[1]))
     if not (hx > 0 and hy > 0 and np.isfinite(hx) and np.isfinite(hy)):
         raise InputError(f"spacing must be two positive finite numbers, got {spacing}")
+    if block < 1:
+        raise InputError(f"block must be >= 1 cell, got {block}")
     if mode not in ("fast", "accurate"):
         raise InputError(f"mode must be 'fast' or 'accurate', got {mode!r}")
     ny, nx = s.shape
@@ -146,13 +156,14 @@ def solve_eikonal(
     xy = np.ascontiguousarray(np.column_stack([src[:, 1] * hx, src[:, 0] * hy]))
     out = np.empty((src.shape[0], ny, nx), dtype=np.float64)
     stats = np.zeros((src.shape[0], 4), dtype=np.float64)
-    max_sweeps = int(4 * max_rounds)
+    max_updates = int(4.0 * max_rounds * ny * nx)
+    sp = _kernels.pad_cost(s)
+    uni = _kernels.uniform_mask(sp) if accurate else np.zeros((1, 1), dtype=np.bool_)
+    args = (accurate, radius, int(block), max_updates, tol)
     if src.shape[0] == 1:
-        _kernels.solve_one(
-            s, hx, hy, xy[0, 0], xy[0, 1], accurate, radius, max_sweeps, tol, out[0], stats[0]
-        )
+        _kernels.solve_one(sp, uni, hx, hy, xy[0, 0], xy[0, 1], *args, out[0], stats[0])
     else:
-        _kernels.solve_many(s, hx, hy, xy, accurate, radius, max_sweeps, tol, out, stats)
+        _kernels.solve_many(sp, uni, hx, hy, xy, *args, out, stats)
     converged = stats[:, 1] > 0.5
     if not converged.all():
         bad = int(np.flatnonzero(~converged)[0])

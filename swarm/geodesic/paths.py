@@ -1,4 +1,4 @@
-"""Geodesic paths: backtracking along ``-grad u`` with sub-cell accuracy.
+"""Geodesic paths: backtracking down the cost field with sub-cell accuracy.
 
 A path is a polyline of continuous (row, col) cell indices (integer = cell
 centre), from a start point down the cost field of a source to that source.
@@ -71,7 +71,9 @@ def geodesic_path(
     source: ArrayLike,
     *,
     cost: NDArray[np.float64] | None = None,
-    step_cells: float = 0.25,
+    step_cells: float = 0.5,
+    n_dirs: int = 72,
+    refine: bool = True,
 ) -> GeodesicPath:
     """Backtrack the geodesic from ``start`` to the source of field ``u``.
 
@@ -86,9 +88,20 @@ def geodesic_path(
     source : (row, col)
         The source of ``u``: where the path ends.
     cost : ndarray, optional
-        Cost map, to integrate the path's cost.
+        The cost map ``u`` was computed on: the walk takes, at every step, the
+        direction that minimises the interpolated ``u`` plus the step's cost
+        over this map, and the path's cost is integrated over it. Without it
+        the walk assumes unit cost (right only for a constant-cost field) and
+        ``cost`` of the result is NaN.
     step_cells : float
-        Integration step, in cells of the smaller spacing.
+        Step length, in cells of the smaller spacing.
+    n_dirs : int
+        Directions tried per step (72: every 5 degrees).
+    refine : bool
+        Pull the walked polyline tight over the cost map (drop vertices that do
+        not lower the cost, nudge the others): over piecewise-constant costs
+        geodesics are straight between interfaces, and the result has far fewer
+        vertices. Needs ``cost``.
 
     Raises
     ------
@@ -106,19 +119,26 @@ def geodesic_path(
     if not np.isfinite(uu[round(r0), round(c0)]):
         raise InputError(f"path start (row {r0:g}, col {c0:g}) is not reachable from the source")
     hx, hy = float(spacing[0]), float(spacing[1])
+    walk_cost = np.ones_like(uu) if cost is None else np.ascontiguousarray(cost, dtype=np.float64)
+    if walk_cost.shape != uu.shape:
+        raise InputError(f"cost map shape {walk_cost.shape} differs from the field's {uu.shape}")
     max_points = int(8 * (ny + nx) / step_cells) + 16
     buf = np.empty((max_points, 2), dtype=np.float64)
-    n = _path_kernels.backtrack(uu, hx, hy, r0, c0, rs, cs, step_cells, max_points, buf)
-    if n < 0:
+    n = _path_kernels.backtrack(
+        uu, walk_cost, hx, hy, r0, c0, rs, cs, step_cells, n_dirs, max_points, buf
+    )
+    if n == -1:
         raise GeodesicError("geodesic backtracking did not reach the source")
-    pts = buf[:n].copy()
-    last = pts[-2] if n >= 2 else pts[-1]
-    gap = np.hypot((last[1] - cs) * hx, (last[0] - rs) * hy)
-    if gap > 1.5 * max(hx, hy):
+    if n < -1:
+        last = buf[-n - 3]
+        gap = np.hypot((last[1] - cs) * hx, (last[0] - rs) * hy)
         raise GeodesicError(
             f"geodesic backtracking stopped {gap:.1f} m short of the source "
             f"(local minimum of the field at row {last[0]:.1f}, col {last[1]:.1f})"
         )
+    pts = buf[:n].copy()
+    if refine and cost is not None and len(pts) > 2:
+        pts = _path_kernels.refine_polyline(walk_cost, hx, hy, pts, 8, 0.5)
     if cost is not None:
         c, length = path_cost(cost, (hx, hy), pts)
     else:

@@ -116,6 +116,14 @@ def _refraction_time(
     )
 
 
+def _densify(points: np.ndarray, spacing: float) -> np.ndarray:
+    """The polyline resampled every ``spacing`` cells of arc length."""
+    seg = np.hypot(*np.diff(points, axis=0).T)
+    arc = np.concatenate([[0.0], np.cumsum(seg)])
+    at = np.linspace(0.0, arc[-1], max(int(arc[-1] / spacing), 2))
+    return np.column_stack([np.interp(at, arc, points[:, 0]), np.interp(at, arc, points[:, 1])])
+
+
 def _sin_angle_from_normal(points: np.ndarray) -> float:
     """sin of the angle between a fitted line and the interface normal (the row axis)."""
     centred = points - points.mean(axis=0)
@@ -138,7 +146,7 @@ def test_two_speed_path_obeys_snell(
     s_a, s_b, cost, u = two_speed
     src = (30.0, 60.0)
     path = geodesic_path(u, (1.0, 1.0), start, src, cost=cost)
-    pts = path.points
+    pts = _densify(path.points, 0.25)
     in_a = pts[pts[:, 0] < Y_INTERFACE - 5]
     in_b = pts[pts[:, 0] > Y_INTERFACE + 5]
     assert len(in_a) > 50 and len(in_b) > 50
