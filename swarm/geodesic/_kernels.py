@@ -48,11 +48,6 @@ from numba import njit, prange
 _INF = np.inf
 #: Padding (cells of forbidden ground) around every working array.
 PAD = 2
-#: Neighbour offsets a change unlocks: the 4 axis neighbours first (all the
-#: 4-neighbour stencil reads), then the diagonals and the cells two steps along
-#: the axes (read by the 8-neighbour and second-order stencils).
-_OFF_I = np.array([-1, 1, 0, 0, -1, -1, 1, 1, -2, 2, 0, 0], dtype=np.int64)
-_OFF_J = np.array([0, 0, -1, 1, -1, 1, -1, 1, 0, 0, -2, 2], dtype=np.int64)
 
 
 @njit(cache=True)
@@ -373,10 +368,6 @@ def _sweep(
     nbi = (ni + block - 1) // block
     nbj = (nj + block - 1) // block
     nb = nbi * nbj
-    bid = np.full((ny, nx), -1, dtype=np.int64)
-    for i in range(ni):
-        for j in range(nj):
-            bid[i + PAD, j + PAD] = (i // block) * nbj + j // block
     bcount = np.zeros(nb, dtype=np.int64)
     hk = np.empty(nb)
     hb = np.empty(nb, dtype=np.int64)
@@ -385,11 +376,10 @@ def _sweep(
     for i in range(ny):
         for j in range(nx):
             if unl[i, j]:
-                k = bid[i, j]
-                if k < 0:
+                if sp[i, j] == _INF:
                     unl[i, j] = False
                     continue
-                bcount[k] += 1
+                bcount[((i - PAD) // block) * nbj + (j - PAD) // block] += 1
     for k in range(nb):
         if bcount[k] > 0:
             nh = _heap_decrease(hk, hb, pos, nh, k, 0.0)
@@ -426,8 +416,6 @@ def _sweep(
                     if fixed[i, j]:
                         continue
                     sc = sp[i, j]
-                    if sc == _INF:
-                        continue
                     if not accurate:
                         new = _godunov(
                             min(u[i, j - 1], u[i, j + 1]),
@@ -488,20 +476,145 @@ def _sweep(
                         change = dec
                     u[i, j] = new
                     # unlock the neighbours that can depend on this cell: those
-                    # above its new value (8 around; in accurate mode also the
-                    # cells two steps along the axes, for the second-order stencil)
-                    for q in range(12 if accurate else 4):
-                        ia = i + _OFF_I[q]
-                        jc = j + _OFF_J[q]
-                        if unl[ia, jc] or not u[ia, jc] > new:
-                            continue
-                        k = bid[ia, jc]
-                        if k < 0:
-                            continue
+                    # above its new value (the 4 axis neighbours; in accurate
+                    # mode also the diagonals and the cells two steps along the
+                    # axes, for the 8-neighbour and second-order stencils).
+                    # Written out by hand: a loop over an offset table (array,
+                    # tuple or literal_unroll) made the whole solve 30-45 %
+                    # slower (measured on the 1024^2 flood map).
+                    ia = i - 1
+                    jc = j
+                    if not unl[ia, jc] and u[ia, jc] > new and sp[ia, jc] < _INF:
                         unl[ia, jc] = True
-                        bcount[k] += 1
-                        if k != b and (pos[k] < 0 or new < hk[pos[k]]):
-                            nh = _heap_decrease(hk, hb, pos, nh, k, new)
+                        if r0 <= ia < r1 and c0 <= jc < c1:
+                            bcount[b] += 1
+                        else:
+                            k = ((ia - PAD) // block) * nbj + (jc - PAD) // block
+                            bcount[k] += 1
+                            if pos[k] < 0 or new < hk[pos[k]]:
+                                nh = _heap_decrease(hk, hb, pos, nh, k, new)
+                    ia = i + 1
+                    jc = j
+                    if not unl[ia, jc] and u[ia, jc] > new and sp[ia, jc] < _INF:
+                        unl[ia, jc] = True
+                        if r0 <= ia < r1 and c0 <= jc < c1:
+                            bcount[b] += 1
+                        else:
+                            k = ((ia - PAD) // block) * nbj + (jc - PAD) // block
+                            bcount[k] += 1
+                            if pos[k] < 0 or new < hk[pos[k]]:
+                                nh = _heap_decrease(hk, hb, pos, nh, k, new)
+                    ia = i
+                    jc = j - 1
+                    if not unl[ia, jc] and u[ia, jc] > new and sp[ia, jc] < _INF:
+                        unl[ia, jc] = True
+                        if r0 <= ia < r1 and c0 <= jc < c1:
+                            bcount[b] += 1
+                        else:
+                            k = ((ia - PAD) // block) * nbj + (jc - PAD) // block
+                            bcount[k] += 1
+                            if pos[k] < 0 or new < hk[pos[k]]:
+                                nh = _heap_decrease(hk, hb, pos, nh, k, new)
+                    ia = i
+                    jc = j + 1
+                    if not unl[ia, jc] and u[ia, jc] > new and sp[ia, jc] < _INF:
+                        unl[ia, jc] = True
+                        if r0 <= ia < r1 and c0 <= jc < c1:
+                            bcount[b] += 1
+                        else:
+                            k = ((ia - PAD) // block) * nbj + (jc - PAD) // block
+                            bcount[k] += 1
+                            if pos[k] < 0 or new < hk[pos[k]]:
+                                nh = _heap_decrease(hk, hb, pos, nh, k, new)
+                    if accurate:
+                        ia = i - 1
+                        jc = j - 1
+                        if not unl[ia, jc] and u[ia, jc] > new and sp[ia, jc] < _INF:
+                            unl[ia, jc] = True
+                            if r0 <= ia < r1 and c0 <= jc < c1:
+                                bcount[b] += 1
+                            else:
+                                k = ((ia - PAD) // block) * nbj + (jc - PAD) // block
+                                bcount[k] += 1
+                                if pos[k] < 0 or new < hk[pos[k]]:
+                                    nh = _heap_decrease(hk, hb, pos, nh, k, new)
+                        ia = i - 1
+                        jc = j + 1
+                        if not unl[ia, jc] and u[ia, jc] > new and sp[ia, jc] < _INF:
+                            unl[ia, jc] = True
+                            if r0 <= ia < r1 and c0 <= jc < c1:
+                                bcount[b] += 1
+                            else:
+                                k = ((ia - PAD) // block) * nbj + (jc - PAD) // block
+                                bcount[k] += 1
+                                if pos[k] < 0 or new < hk[pos[k]]:
+                                    nh = _heap_decrease(hk, hb, pos, nh, k, new)
+                        ia = i + 1
+                        jc = j - 1
+                        if not unl[ia, jc] and u[ia, jc] > new and sp[ia, jc] < _INF:
+                            unl[ia, jc] = True
+                            if r0 <= ia < r1 and c0 <= jc < c1:
+                                bcount[b] += 1
+                            else:
+                                k = ((ia - PAD) // block) * nbj + (jc - PAD) // block
+                                bcount[k] += 1
+                                if pos[k] < 0 or new < hk[pos[k]]:
+                                    nh = _heap_decrease(hk, hb, pos, nh, k, new)
+                        ia = i + 1
+                        jc = j + 1
+                        if not unl[ia, jc] and u[ia, jc] > new and sp[ia, jc] < _INF:
+                            unl[ia, jc] = True
+                            if r0 <= ia < r1 and c0 <= jc < c1:
+                                bcount[b] += 1
+                            else:
+                                k = ((ia - PAD) // block) * nbj + (jc - PAD) // block
+                                bcount[k] += 1
+                                if pos[k] < 0 or new < hk[pos[k]]:
+                                    nh = _heap_decrease(hk, hb, pos, nh, k, new)
+                        ia = i - 2
+                        jc = j
+                        if not unl[ia, jc] and u[ia, jc] > new and sp[ia, jc] < _INF:
+                            unl[ia, jc] = True
+                            if r0 <= ia < r1 and c0 <= jc < c1:
+                                bcount[b] += 1
+                            else:
+                                k = ((ia - PAD) // block) * nbj + (jc - PAD) // block
+                                bcount[k] += 1
+                                if pos[k] < 0 or new < hk[pos[k]]:
+                                    nh = _heap_decrease(hk, hb, pos, nh, k, new)
+                        ia = i + 2
+                        jc = j
+                        if not unl[ia, jc] and u[ia, jc] > new and sp[ia, jc] < _INF:
+                            unl[ia, jc] = True
+                            if r0 <= ia < r1 and c0 <= jc < c1:
+                                bcount[b] += 1
+                            else:
+                                k = ((ia - PAD) // block) * nbj + (jc - PAD) // block
+                                bcount[k] += 1
+                                if pos[k] < 0 or new < hk[pos[k]]:
+                                    nh = _heap_decrease(hk, hb, pos, nh, k, new)
+                        ia = i
+                        jc = j - 2
+                        if not unl[ia, jc] and u[ia, jc] > new and sp[ia, jc] < _INF:
+                            unl[ia, jc] = True
+                            if r0 <= ia < r1 and c0 <= jc < c1:
+                                bcount[b] += 1
+                            else:
+                                k = ((ia - PAD) // block) * nbj + (jc - PAD) // block
+                                bcount[k] += 1
+                                if pos[k] < 0 or new < hk[pos[k]]:
+                                    nh = _heap_decrease(hk, hb, pos, nh, k, new)
+                        ia = i
+                        jc = j + 2
+                        if not unl[ia, jc] and u[ia, jc] > new and sp[ia, jc] < _INF:
+                            unl[ia, jc] = True
+                            if r0 <= ia < r1 and c0 <= jc < c1:
+                                bcount[b] += 1
+                            else:
+                                k = ((ia - PAD) // block) * nbj + (jc - PAD) // block
+                                bcount[k] += 1
+                                if pos[k] < 0 or new < hk[pos[k]]:
+                                    nh = _heap_decrease(hk, hb, pos, nh, k, new)
             last_change = change
         if updates > max_updates:
             converged = 0
