@@ -1,7 +1,7 @@
 """Flood maps, cost maps (eq. 1), the fast-sweeping Eikonal solver and geodesic paths."""
 
 from swarm.geodesic.cost import ClassCosts, build_cost_map
-from swarm.geodesic.eikonal import EikonalResult, solve_eikonal
+from swarm.geodesic.eikonal import EikonalResult, directional_metric, solve_eikonal
 from swarm.geodesic.maps import FloodMap, load_bundled_map, load_flood_map, write_two_mask_geotiff
 from swarm.geodesic.paths import GeodesicPath, geodesic_path, path_cost, straight_path
 
@@ -11,6 +11,7 @@ __all__ = [
     "FloodMap",
     "GeodesicPath",
     "build_cost_map",
+    "directional_metric",
     "geodesic_path",
     "load_bundled_map",
     "load_flood_map",

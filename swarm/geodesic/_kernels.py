@@ -31,6 +31,14 @@ Two modes:
     the cost is uniform over the stencil, iterated on the converged
     first-order field.
 
+``metric`` (the anisotropic extension)
+    a cost tensor G per cell: a step along the unit vector v costs
+    sqrt(v^T G v) per metre (isotropic cost s: G = s^2 I). First-order
+    semi-Lagrangian update over the 8-neighbour triangles, minimised in closed
+    form. The stencil is not causal for strong anisotropy, which fast
+    sweeping, unlike fast marching, tolerates: it simply iterates to the
+    fixed point (the reason the coverage paper chose sweeping).
+
 Sweeping uses the locking of Bak, McLaughlin and Renzi (2010): a cell is only
 recomputed when one of its neighbours changed since it was last computed. The
 iteration is the Gauss-Seidel fixed point of plain sweeping; it skips cells
@@ -48,6 +56,10 @@ from numba import njit, prange
 _INF = np.inf
 #: Padding (cells of forbidden ground) around every working array.
 PAD = 2
+#: Local updates (see the module docstring).
+MODE_FAST = 0
+MODE_ACCURATE = 1
+MODE_METRIC = 2
 
 
 @njit(cache=True)
@@ -225,6 +237,89 @@ def _update8(
 
 
 @njit(cache=True, inline="always")
+def _tri_metric(
+    uA: float,
+    uD: float,
+    ax: float,
+    ay: float,
+    dx: float,
+    dy: float,
+    g11: float,
+    g12: float,
+    g22: float,
+    best: float,
+) -> float:
+    """Semi-Lagrangian update through the segment A-D for a metric cost.
+
+    A = (ax, ay) and D = (dx, dy) are the neighbours' offsets from the cell
+    centre (metres); the cost of the straight step from p to the centre is
+    sqrt(p^T G p). Minimises ``uA + t (uD - uA) + sqrt(q(t))`` over t in
+    [0, 1], q(t) = alpha t^2 + beta t + gamma, in closed form: the critical
+    points are t = (-beta +- |d| sqrt((4 alpha gamma - beta^2) / (alpha - d^2)))
+    / (2 alpha), d = uD - uA.
+    """
+    if uA < _INF:
+        v = uA + np.sqrt(g11 * ax * ax + 2.0 * g12 * ax * ay + g22 * ay * ay)
+        if v < best:
+            best = v
+    if uD < _INF:
+        v = uD + np.sqrt(g11 * dx * dx + 2.0 * g12 * dx * dy + g22 * dy * dy)
+        if v < best:
+            best = v
+    if uA == _INF or uD == _INF:
+        return best
+    ex = dx - ax
+    ey = dy - ay
+    alpha = g11 * ex * ex + 2.0 * g12 * ex * ey + g22 * ey * ey
+    beta = 2.0 * (g11 * ax * ex + g12 * (ax * ey + ay * ex) + g22 * ay * ey)
+    gamma = g11 * ax * ax + 2.0 * g12 * ax * ay + g22 * ay * ay
+    d = uD - uA
+    k = alpha - d * d
+    disc = 4.0 * alpha * gamma - beta * beta
+    if k <= 0.0 or alpha <= 0.0:
+        return best
+    root = abs(d) * np.sqrt(max(disc, 0.0) / k)
+    for sgn in (-1.0, 1.0):
+        tt = (-beta + sgn * root) / (2.0 * alpha)
+        if 0.0 < tt < 1.0:
+            q = alpha * tt * tt + beta * tt + gamma
+            if q > 0.0:
+                v = uA + tt * d + np.sqrt(q)
+                if v < best:
+                    best = v
+    return best
+
+
+@njit(cache=True, inline="always")
+def _update_metric(
+    uN: float,
+    uS: float,
+    uW: float,
+    uE: float,
+    uNW: float,
+    uNE: float,
+    uSW: float,
+    uSE: float,
+    g11: float,
+    g12: float,
+    g22: float,
+    hx: float,
+    hy: float,
+) -> float:
+    """8-neighbour semi-Lagrangian update for a cost tensor G (x east, y = rows)."""
+    best = _INF
+    best = _tri_metric(uW, uNW, -hx, 0.0, -hx, -hy, g11, g12, g22, best)
+    best = _tri_metric(uN, uNW, 0.0, -hy, -hx, -hy, g11, g12, g22, best)
+    best = _tri_metric(uE, uNE, hx, 0.0, hx, -hy, g11, g12, g22, best)
+    best = _tri_metric(uN, uNE, 0.0, -hy, hx, -hy, g11, g12, g22, best)
+    best = _tri_metric(uW, uSW, -hx, 0.0, -hx, hy, g11, g12, g22, best)
+    best = _tri_metric(uS, uSW, 0.0, hy, -hx, hy, g11, g12, g22, best)
+    best = _tri_metric(uE, uSE, hx, 0.0, hx, hy, g11, g12, g22, best)
+    best = _tri_metric(uS, uSE, 0.0, hy, hx, hy, g11, g12, g22, best)
+    return best
+
+
+@njit(cache=True, inline="always")
 def _second(
     uW: float,
     uWW: float,
@@ -331,12 +426,13 @@ def _heap_pop(hk: np.ndarray, hb: np.ndarray, pos: np.ndarray, n: int) -> int:
 def _sweep(
     sp: np.ndarray,
     uni: np.ndarray,
+    gp: np.ndarray,
     hx: float,
     hy: float,
     u: np.ndarray,
     fixed: np.ndarray,
     unl: np.ndarray,
-    accurate: bool,
+    mode: int,
     block: int,
     max_updates: int,
     tol: float,
@@ -416,7 +512,23 @@ def _sweep(
                     if fixed[i, j]:
                         continue
                     sc = sp[i, j]
-                    if not accurate:
+                    if mode == MODE_METRIC:
+                        new = _update_metric(
+                            u[i - 1, j],
+                            u[i + 1, j],
+                            u[i, j - 1],
+                            u[i, j + 1],
+                            u[i - 1, j - 1],
+                            u[i - 1, j + 1],
+                            u[i + 1, j - 1],
+                            u[i + 1, j + 1],
+                            gp[i, j, 0],
+                            gp[i, j, 1],
+                            gp[i, j, 2],
+                            hx,
+                            hy,
+                        )
+                    elif mode == MODE_FAST:
                         new = _godunov(
                             min(u[i, j - 1], u[i, j + 1]),
                             min(u[i - 1, j], u[i + 1, j]),
@@ -526,7 +638,7 @@ def _sweep(
                             bcount[k] += 1
                             if pos[k] < 0 or new < hk[pos[k]]:
                                 nh = _heap_decrease(hk, hb, pos, nh, k, new)
-                    if accurate:
+                    if mode != MODE_FAST:
                         ia = i - 1
                         jc = j - 1
                         if not unl[ia, jc] and u[ia, jc] > new and sp[ia, jc] < _INF:
@@ -628,6 +740,8 @@ def _sweep(
 @njit(cache=True)
 def _init_source(
     sp: np.ndarray,
+    gp: np.ndarray,
+    metric: bool,
     hx: float,
     hy: float,
     x0: float,
@@ -643,7 +757,9 @@ def _init_source(
     Cells within ``radius`` metres get ``u = s0 * distance`` and are fixed,
     the radius shrunk so that the disc keeps one cell diagonal clear of any
     cell with another cost than the source cell's ``s0`` (at least the cells
-    within one cell diagonal are set). Their neighbours are unlocked.
+    within one cell diagonal are set). Their neighbours are unlocked. With a
+    ``metric`` (cost tensor ``gp``) the values are ``sqrt(d^T G0 d)``, G0 the
+    source cell's tensor (call with radius 0: one cell diagonal).
     """
     ny, nx = u.shape
     ic = min(max(int(np.floor(y0 / hy + 0.5)), 0), ny - 2 * PAD - 1) + PAD
@@ -671,7 +787,11 @@ def _init_source(
             dy = (i - PAD) * hy - y0
             d2 = dx * dx + dy * dy
             if (d2 <= rad * rad or (i == ic and j == jc)) and sp[i, j] < _INF:
-                u[i, j] = s0 * np.sqrt(d2)
+                if metric:
+                    g = gp[ic, jc]
+                    u[i, j] = np.sqrt(g[0] * dx * dx + 2.0 * g[1] * dx * dy + g[2] * dy * dy)
+                else:
+                    u[i, j] = s0 * np.sqrt(d2)
                 fixed[i, j] = True
                 for a in range(-2, 3):
                     for b in range(-2, 3):
@@ -682,11 +802,12 @@ def _init_source(
 def solve_one(
     sp: np.ndarray,
     uni: np.ndarray,
+    gp: np.ndarray,
     hx: float,
     hy: float,
     x0: float,
     y0: float,
-    accurate: bool,
+    mode: int,
     init_radius: float,
     block: int,
     max_updates: int,
@@ -697,7 +818,8 @@ def solve_one(
     """Solve one point source into ``out`` (unpadded, cost units).
 
     ``sp``: padded cost (:func:`pad_cost`), ``uni``: its :func:`uniform_mask`
-    (used in accurate mode). ``stats`` receives (sweeps, converged, last
+    (used in accurate mode), ``gp``: padded cost tensors (rows, cols, 3) =
+    (g_xx, g_xy, g_yy) (metric mode; otherwise any (1, 1, 3) array). ``stats`` receives (sweeps, converged, last
     change, cell updates).
     """
     ny, nx = sp.shape
@@ -705,8 +827,9 @@ def solve_one(
     fixed = np.zeros((ny, nx), dtype=np.bool_)
     unl = np.zeros((ny, nx), dtype=np.bool_)
     stats[:] = 0.0
-    _init_source(sp, hx, hy, x0, y0, init_radius if accurate else 0.0, u, fixed, unl)
-    _sweep(sp, uni, hx, hy, u, fixed, unl, accurate, block, max_updates, tol, stats)
+    radius = init_radius if mode == MODE_ACCURATE else 0.0
+    _init_source(sp, gp, mode == MODE_METRIC, hx, hy, x0, y0, radius, u, fixed, unl)
+    _sweep(sp, uni, gp, hx, hy, u, fixed, unl, mode, block, max_updates, tol, stats)
     out[:, :] = u[PAD : ny - PAD, PAD : nx - PAD]
 
 
@@ -714,10 +837,11 @@ def solve_one(
 def solve_many(
     sp: np.ndarray,
     uni: np.ndarray,
+    gp: np.ndarray,
     hx: float,
     hy: float,
     src_xy: np.ndarray,
-    accurate: bool,
+    mode: int,
     init_radius: float,
     block: int,
     max_updates: int,
@@ -735,11 +859,12 @@ def solve_many(
         solve_one(
             sp,
             uni,
+            gp,
             hx,
             hy,
             src_xy[k, 0],
             src_xy[k, 1],
-            accurate,
+            mode,
             init_radius,
             block,
             max_updates,

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from swarm.errors import GeodesicError, InputError
-from swarm.geodesic import solve_eikonal
+from swarm.geodesic import directional_metric, solve_eikonal
 
 N = 200
 #: Interface of the two-speed medium: rows 0..100 are medium A, rows 101.. medium B,
@@ -328,3 +328,62 @@ def test_bad_inputs_raise_input_error(
 ) -> None:
     with pytest.raises(InputError, match=match):
         solve_eikonal(cost, source, **kwargs)  # type: ignore[arg-type]
+
+
+# --------------------------------------------------------------------------- anisotropic (metric) mode
+
+
+@pytest.mark.parametrize(("theta", "along"), [(0.3, 0.5), (0.8, 0.3), (1.2, 0.7)])
+def test_metric_mode_constant_tensor_is_the_metric_distance(theta: float, along: float) -> None:
+    n = 161
+    cost = np.ones((n, n))
+    g = directional_metric(cost, theta, along)
+    src = (80.0, 70.0)
+    u = solve_eikonal(cost, src, mode="metric", metric=g).u[0]
+    rows, cols = _grid(n)
+    dx, dy = cols - src[1], rows - src[0]
+    gxx, gxy, gyy = g[0, 0]
+    exact = np.sqrt(gxx * dx * dx + 2 * gxy * dx * dy + gyy * dy * dy)
+    away = exact > 5
+    assert _rel_err(u, exact, away).mean() < 6e-3
+    # travel along theta is cheaper than across it, by the factor asked for
+    e = np.array([np.sin(theta), np.cos(theta)])  # (row, col) of the unit direction
+    far_along = np.round(np.array(src) + 60 * e).astype(int)
+    far_across = np.round(np.array(src) + 60 * np.array([e[1], -e[0]])).astype(int)
+    ratio = u[far_along[0], far_along[1]] / u[far_across[0], far_across[1]]
+    assert ratio == pytest.approx(along, rel=3e-2)
+
+
+def test_metric_mode_isotropic_tensor_matches_isotropic_cost() -> None:
+    cost = np.full((120, 120), 0.7)
+    cost[60:, :] = 0.2
+    src = (30.0, 40.0)
+    iso = solve_eikonal(cost, src, mode="accurate").u[0]
+    met = solve_eikonal(cost, src, mode="metric", metric=directional_metric(cost, 0.0, 1.0)).u[0]
+    rows, cols = _grid(120)
+    away = np.hypot(rows - src[0], cols - src[1]) > 5
+    assert _rel_err(met, iso, away).mean() < 1e-2
+
+
+def test_metric_mode_respects_forbidden_cells() -> None:
+    cost = np.ones((60, 60))
+    cost[30, :] = np.inf
+    g = directional_metric(np.ones((60, 60)), 0.5, 0.5)
+    u = solve_eikonal(cost, (10, 10), mode="metric", metric=g).u[0]
+    assert np.isinf(u[30]).all() and np.isinf(u[31:]).all()
+
+
+def test_metric_mode_bad_inputs() -> None:
+    cost = np.ones((20, 20))
+    with pytest.raises(InputError, match="needs a metric"):
+        solve_eikonal(cost, (5, 5), mode="metric")
+    with pytest.raises(InputError, match="shape"):
+        solve_eikonal(cost, (5, 5), mode="metric", metric=np.ones((20, 20, 2)))
+    bad = directional_metric(cost, 0.0, 1.0)
+    bad[3, 3] = (1.0, 2.0, 1.0)  # det < 0
+    with pytest.raises(InputError, match="positive definite"):
+        solve_eikonal(cost, (5, 5), mode="metric", metric=bad)
+    with pytest.raises(InputError, match="only used"):
+        solve_eikonal(cost, (5, 5), metric=directional_metric(cost, 0.0, 1.0))
+    with pytest.raises(InputError, match="along"):
+        directional_metric(cost, 0.0, 0.0)
