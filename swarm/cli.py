@@ -50,6 +50,11 @@ def _map_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--nodata", choices=["dry", "forbidden"], default="dry", help="how no-data cells count"
     )
+    p.add_argument(
+        "--class-costs",
+        default=None,
+        help="cost per class instead of eq. 1, e.g. dry=1,flooded=0.1,water=0.7,nodata=inf",
+    )
     p.add_argument("--footprint", type=int, default=1, help="camera footprint side, cells")
     p.add_argument(
         "--mode", choices=["accurate", "fast"], default="accurate", help="Eikonal solver mode"
@@ -137,6 +142,32 @@ def main(argv: Sequence[str] | None = None) -> int:
         json.dump(result, sys.stdout)
         sys.stdout.write("\n")
     return 0
+
+
+def class_costs_arg(args: argparse.Namespace) -> Any:
+    """The :class:`ClassCosts` of ``--class-costs`` or of ``--alpha/--beta/--nodata``."""
+    from swarm.geodesic.cost import ClassCosts
+
+    base = ClassCosts.from_weights(args.alpha, args.beta, nodata=args.nodata)
+    if args.class_costs is None:
+        return base
+    values: dict[str, float] = {}
+    for item in args.class_costs.split(","):
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep or name not in ("dry", "flooded", "water", "nodata"):
+            raise InputError(
+                f"--class-costs: {item!r} is not CLASS=COST with CLASS one of dry, flooded, water, nodata"
+            )
+        try:
+            values[name] = float(value)
+        except ValueError:
+            raise InputError(
+                f"--class-costs: cost of {name!r} must be a number, got {value!r}"
+            ) from None
+    costs = ClassCosts(**{**base.__dict__, **values})
+    costs.check()
+    return costs
 
 
 def load_map_arg(path: str | None, layout: str) -> Any:

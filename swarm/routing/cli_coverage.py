@@ -33,6 +33,19 @@ def _start_cell(args: argparse.Namespace, fmap: Any) -> tuple[int, int] | None:
     return None
 
 
+def _checkpoints(fmap: Any, points: np.ndarray) -> list[dict[str, float]]:
+    """Depot and checkpoints: cell, map-CRS centre and WGS84 lon/lat."""
+    r = points[:, 0].astype(float)
+    c = points[:, 1].astype(float)
+    x, y = fmap.cell_center_xy(r, c)
+    lon, lat = fmap.to_lonlat(r, c)
+    return [
+        {"order_index": i, "row": int(points[i, 0]), "col": int(points[i, 1]),
+         "x": float(x[i]), "y": float(y[i]), "lon": float(lon[i]), "lat": float(lat[i])}
+        for i in range(len(points))
+    ]  # fmt: skip
+
+
 def _table(rows: Sequence[Sequence[str]]) -> str:
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = [
@@ -47,8 +60,7 @@ def _table(rows: Sequence[Sequence[str]]) -> str:
 
 def run_plan(args: argparse.Namespace) -> dict[str, Any]:
     """Run the command; returns the JSON summary."""
-    from swarm.cli import load_map_arg
-    from swarm.geodesic.cost import ClassCosts
+    from swarm.cli import class_costs_arg, load_map_arg
     from swarm.routing.coverage import plan_coverage
     from swarm.routing.outputs import write_artifacts
 
@@ -63,7 +75,7 @@ def run_plan(args: argparse.Namespace) -> dict[str, Any]:
         raise InputError(f"--uavs must be >= 1, got {args.uavs}")
     if not np.isfinite(args.altitude) or args.altitude <= 0:
         raise InputError(f"--altitude must be > 0 m, got {args.altitude}")
-    costs = ClassCosts.from_weights(args.alpha, args.beta, nodata=args.nodata)
+    costs = class_costs_arg(args)
     fmap = load_map_arg(args.map, args.layout)
     start = _start_cell(args, fmap)
     plan = plan_coverage(
@@ -87,7 +99,10 @@ def run_plan(args: argparse.Namespace) -> dict[str, Any]:
             "lon": float(lon[0]),
             "lat": float(lat[0]),
         },
+        "crs": fmap.crs,
         "cell_size_m": [float(v) for v in fmap.cell_size_m],
+        "class_costs": {k: (v if np.isfinite(v) else None) for k, v in costs.__dict__.items()},
+        "checkpoints": _checkpoints(fmap, plan.points),
         "n_flooded": fmap.n_flooded,
         "continuous": cont.summary(),
         "discrete": disc.summary(),

@@ -208,12 +208,11 @@ def markdown_table(res: dict[str, Any]) -> str:
 
 def run_cli(args: argparse.Namespace) -> dict[str, Any]:
     """``swarm experiment coverage``."""
-    from swarm.cli import load_map_arg
-    from swarm.geodesic.cost import ClassCosts
+    from swarm.cli import class_costs_arg, load_map_arg
 
     if args.footprint < 1:
         raise InputError(f"--footprint must be >= 1 cell, got {args.footprint}")
-    costs = ClassCosts.from_weights(args.alpha, args.beta, nodata=args.nodata)
+    costs = class_costs_arg(args)
     fmap = load_map_arg(args.map, args.layout)
     if max(args.k) > fmap.n_flooded:
         raise InputError(

@@ -211,3 +211,75 @@ def test_bad_input_is_one_error_line_and_no_output(
     assert proc.stdout == ""
     assert not out.exists()
     assert not out.parent.exists()
+
+
+# --------------------------------------------------------------------------- experiment command
+
+
+def test_experiment_command_on_a_small_map(maps: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "exp"
+    proc = _swarm(
+        "experiment", "coverage", "--map", maps["good"], "--k", "2", "4", "--seeds", "3",
+        "--budget", "--json", "--out", out, timeout=120.0,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    res = json.loads(proc.stdout)
+    assert res["seeds"] == 3 and res["k"] == [2, 4]
+    rows = {row["k"]: row for row in res["table"]}
+    for k in (2, 4):
+        cont, disc = rows[k]["continuous"], rows[k]["discrete"]
+        for part in (cont, disc):
+            for key in ("coverage_pct", "distance_cells"):
+                s = part[key]
+                assert s["q1"] <= s["median"] <= s["q3"]
+        assert 0 < cont["coverage_pct"]["median"] <= 100
+        # a route through K checkpoints in flooded cells covers at least those
+        n_flooded = res["n_flooded"]
+        assert disc["coverage_pct"]["q1"] >= 100.0 * k / n_flooded - 1e-9
+    # more checkpoints: longer routes
+    assert (
+        rows[4]["discrete"]["distance_cells"]["median"]
+        >= rows[2]["discrete"]["distance_cells"]["median"]
+    )
+    assert "budgeted" not in res  # no K = 10 in this run: nothing to budget against
+    table = (out / "table.md").read_text()
+    assert table.count("\n| ") >= 3 and "| 4 |" in table
+    assert json.loads((out / "results.json").read_text())["table"] == res["table"]
+
+
+def test_experiment_command_rejects_k_above_the_flooded_cells(maps: dict[str, Path]) -> None:
+    proc = _swarm("experiment", "coverage", "--map", maps["good"], "--k", "100000", "--seeds", "1")
+    assert proc.returncode == 2
+    assert proc.stderr.startswith("swarm: error:") and "K=100000" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_class_costs_flag(maps: dict[str, Path], tmp_path: Path) -> None:
+    proc = _swarm(
+        "plan", "coverage", "--map", maps["good"], "--k", "3", "--json", "--out", tmp_path / "c",
+        "--class-costs", "dry=1,flooded=0.05,water=0.5,nodata=inf",
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    res = json.loads(proc.stdout)
+    assert res["class_costs"] == {"dry": 1.0, "flooded": 0.05, "water": 0.5, "nodata": None}
+    bad = _swarm("plan", "coverage", "--map", maps["good"], "--class-costs", "flooded=-1")
+    assert bad.returncode == 2 and "flooded" in bad.stderr and "Traceback" not in bad.stderr
+    bad = _swarm("plan", "coverage", "--map", maps["good"], "--class-costs", "lake=0.2")
+    assert bad.returncode == 2 and "lake" in bad.stderr
+
+
+def test_metrics_carry_checkpoints_in_map_crs_and_lonlat(
+    good_run: tuple[dict[str, object], Path],
+) -> None:
+    res, _ = good_run
+    cps = res["checkpoints"]
+    assert isinstance(cps, list) and len(cps) == 4  # depot + K = 3
+    fm = load_flood_map(Path(str(res["map"])))
+    for cp in cps:
+        x, y = fm.cell_center_xy(np.array([cp["row"]]), np.array([cp["col"]]))
+        lon, lat = fm.to_lonlat(np.array([cp["row"]]), np.array([cp["col"]]))
+        assert cp["x"] == pytest.approx(float(x[0])) and cp["y"] == pytest.approx(float(y[0]))
+        assert cp["lon"] == pytest.approx(float(lon[0])) and cp["lat"] == pytest.approx(
+            float(lat[0])
+        )
+    assert res["crs"] == "EPSG:32611"
