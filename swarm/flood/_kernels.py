@@ -1,0 +1,248 @@
+"""numba kernel of the flood model: local-inertial shallow water (private).
+
+Staggered grid: depth ``h`` at cell centres (ny, nx); unit-width discharges
+``qx`` on the faces between columns (ny, nx + 1) and ``qy`` on the faces
+between rows (ny + 1, nx), m^2/s. The momentum update is the semi-implicit
+local-inertial scheme of Bates et al. (2010) with the theta-weighting of de
+Almeida et al. (2012):
+
+    q' = [theta q + (1 - theta)/2 (q_prev + q_next) - g h_f dt dEta/dx]
+         / [1 + g dt n^2 |q| / h_f^(7/3)]
+
+with ``h_f = max(eta_L, eta_R) - max(z_L, z_R)`` the flow depth at the face.
+The friction term is implicit, so the only stability limit is the gravity-wave
+CFL ``dt <= alpha dx / sqrt(g h_max)`` (proportional to dx, not dx^2 as for an
+explicit diffusive-wave step), and ponded flat ground is harmless.
+
+Positivity: before the continuity update, the outgoing fluxes of every cell
+are scaled so that they cannot take out more water than the cell holds plus
+what falls on it in the step; the scaled flux is the one both neighbours see,
+so mass is conserved exactly (to round-off).
+
+Boundaries per side: 0 = closed (no flux), 1 = free outflow (normal-depth flux
+``h^(5/3) sqrt(S) / n`` outwards, S = max(outward bed slope, S_min)).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+G = 9.81
+#: Depth below which a face carries no flow and a cell has no velocity, m.
+H_DRY = 1e-4
+
+
+@njit(cache=True)
+def rain_field(
+    clouds: np.ndarray, t: float, xc: np.ndarray, yc: np.ndarray, out: np.ndarray
+) -> None:
+    """Rain rate (m/s) of Gaussian clouds at time ``t``, into ``out`` (ny, nx).
+
+    ``clouds``: (m, 6) rows (x0 m, y0 m, spread m, rate m/s, vx m/s, vy m/s);
+    the peak rate is ``rate`` at the centre, which moves with (vx, vy).
+    """
+    ny, nx = out.shape
+    out[:, :] = 0.0
+    ex = np.empty(nx)
+    ey = np.empty(ny)
+    for c in range(clouds.shape[0]):
+        x0 = clouds[c, 0] + clouds[c, 4] * t
+        y0 = clouds[c, 1] + clouds[c, 5] * t
+        s2 = 2.0 * clouds[c, 2] * clouds[c, 2]
+        r = clouds[c, 3]
+        # the Gaussian is separable: nx + ny exponentials, not nx * ny
+        for j in range(nx):
+            ex[j] = np.exp(-((xc[j] - x0) ** 2) / s2)
+        for i in range(ny):
+            ey[i] = r * np.exp(-((yc[i] - y0) ** 2) / s2)
+        for i in range(ny):
+            for j in range(nx):
+                out[i, j] += ey[i] * ex[j]
+
+
+@njit(cache=True)
+def simulate(
+    z: np.ndarray,
+    manning: np.ndarray,
+    h0: np.ndarray,
+    clouds: np.ndarray,
+    infiltration: float,
+    dx: float,
+    dy: float,
+    bc: np.ndarray,
+    s_min: float,
+    theta: float,
+    alpha: float,
+    dt_max: float,
+    out_times: np.ndarray,
+    depth_out: np.ndarray,
+    vx_out: np.ndarray,
+    vy_out: np.ndarray,
+    budget: np.ndarray,
+) -> int:
+    """Run the model; returns the number of time steps taken.
+
+    ``bc``: (4,) int codes of the west, east, north (row 0), south sides.
+    ``out_times``: (T,) increasing output times, s (the run ends at the last).
+    ``depth_out``/``vx_out``/``vy_out``: (T, ny, nx) outputs at those times
+    (velocities at cell centres, m/s; +x = increasing column, +y = increasing
+    row). ``budget``: (5,) receives volumes in m^3: rain in, infiltrated,
+    outflow, initial storage, final storage.
+    """
+    ny, nx = z.shape
+    h = h0.copy()
+    qx = np.zeros((ny, nx + 1))
+    qy = np.zeros((ny + 1, nx))
+    qxn = np.zeros((ny, nx + 1))
+    qyn = np.zeros((ny + 1, nx))
+    rain = np.zeros((ny, nx))
+    scale = np.ones((ny, nx))
+    xc = (np.arange(nx) + 0.5) * dx
+    yc = (np.arange(ny) + 0.5) * dy
+    area = dx * dy
+    rain_in = 0.0
+    infil = 0.0
+    outflow = 0.0
+    storage0 = h.sum() * area
+    t = 0.0
+    steps = 0
+    k_out = 0
+    vmax = 0.0
+    moving = False
+    for c in range(clouds.shape[0]):
+        if clouds[c, 4] != 0.0 or clouds[c, 5] != 0.0:
+            moving = True
+    while k_out < out_times.shape[0]:
+        # time step: CFL on the gravity-wave speed plus the flow speed
+        hmax = h.max()
+        dt = dt_max
+        if hmax > H_DRY:
+            dt = min(dt, alpha * min(dx, dy) / (np.sqrt(G * hmax) + vmax))
+        if t + dt >= out_times[k_out] - 1e-9:
+            dt = out_times[k_out] - t
+        if moving or steps == 0:
+            rain_field(clouds, t + 0.5 * dt, xc, yc, rain)
+        vmax_new = 0.0
+        # momentum, interior x faces
+        for i in range(ny):
+            for j in range(1, nx):
+                el = h[i, j - 1] + z[i, j - 1]
+                er = h[i, j] + z[i, j]
+                hf = max(el, er) - max(z[i, j - 1], z[i, j])
+                if hf <= H_DRY:
+                    qxn[i, j] = 0.0
+                    continue
+                nf = 0.5 * (manning[i, j - 1] + manning[i, j])
+                q = qx[i, j]
+                if theta < 1.0 and 1 < j < nx - 1:
+                    q = theta * q + 0.5 * (1.0 - theta) * (qx[i, j - 1] + qx[i, j + 1])
+                num = q - G * hf * dt * (er - el) / dx
+                den = 1.0 + G * dt * nf * nf * abs(qx[i, j]) / (hf * hf * np.cbrt(hf))
+                qxn[i, j] = num / den
+                vnew = abs(qxn[i, j]) / hf
+                if vnew > vmax_new:
+                    vmax_new = vnew
+        for i in range(1, ny):
+            for j in range(nx):
+                eu = h[i - 1, j] + z[i - 1, j]
+                ed = h[i, j] + z[i, j]
+                hf = max(eu, ed) - max(z[i - 1, j], z[i, j])
+                if hf <= H_DRY:
+                    qyn[i, j] = 0.0
+                    continue
+                nf = 0.5 * (manning[i - 1, j] + manning[i, j])
+                q = qy[i, j]
+                if theta < 1.0 and 1 < i < ny - 1:
+                    q = theta * q + 0.5 * (1.0 - theta) * (qy[i - 1, j] + qy[i + 1, j])
+                num = q - G * hf * dt * (ed - eu) / dy
+                den = 1.0 + G * dt * nf * nf * abs(qy[i, j]) / (hf * hf * np.cbrt(hf))
+                qyn[i, j] = num / den
+                vnew = abs(qyn[i, j]) / hf
+                if vnew > vmax_new:
+                    vmax_new = vnew
+        # boundary faces: closed or free outflow at normal depth
+        for i in range(ny):
+            qxn[i, 0] = 0.0
+            qxn[i, nx] = 0.0
+            if bc[0] == 1 and h[i, 0] > H_DRY:
+                sl = (z[i, 1] - z[i, 0]) / dx if nx > 1 else 0.0
+                qxn[i, 0] = -(h[i, 0] ** (5.0 / 3.0)) * np.sqrt(max(sl, s_min)) / manning[i, 0]
+            if bc[1] == 1 and h[i, nx - 1] > H_DRY:
+                sl = (z[i, nx - 2] - z[i, nx - 1]) / dx if nx > 1 else 0.0
+                qxn[i, nx] = (
+                    h[i, nx - 1] ** (5.0 / 3.0) * np.sqrt(max(sl, s_min)) / manning[i, nx - 1]
+                )
+        for j in range(nx):
+            qyn[0, j] = 0.0
+            qyn[ny, j] = 0.0
+            if bc[2] == 1 and h[0, j] > H_DRY:
+                sl = (z[1, j] - z[0, j]) / dy if ny > 1 else 0.0
+                qyn[0, j] = -(h[0, j] ** (5.0 / 3.0)) * np.sqrt(max(sl, s_min)) / manning[0, j]
+            if bc[3] == 1 and h[ny - 1, j] > H_DRY:
+                sl = (z[ny - 2, j] - z[ny - 1, j]) / dy if ny > 1 else 0.0
+                qyn[ny, j] = (
+                    h[ny - 1, j] ** (5.0 / 3.0) * np.sqrt(max(sl, s_min)) / manning[ny - 1, j]
+                )
+        # positivity: scale each cell's outgoing fluxes to the water it has
+        for i in range(ny):
+            for j in range(nx):
+                out_v = (
+                    max(qxn[i, j + 1], 0.0) * dy
+                    + max(-qxn[i, j], 0.0) * dy
+                    + max(qyn[i + 1, j], 0.0) * dx
+                    + max(-qyn[i, j], 0.0) * dx
+                ) * dt
+                avail = (h[i, j] + max(rain[i, j] - infiltration, 0.0) * dt) * area
+                scale[i, j] = 1.0 if out_v <= avail or out_v == 0.0 else avail / out_v
+        for i in range(ny):
+            for j in range(nx + 1):
+                q = qxn[i, j]
+                if q > 0.0 and j > 0:
+                    qxn[i, j] = q * scale[i, j - 1]
+                elif q < 0.0 and j < nx:
+                    qxn[i, j] = q * scale[i, j]
+        for i in range(ny + 1):
+            for j in range(nx):
+                q = qyn[i, j]
+                if q > 0.0 and i > 0:
+                    qyn[i, j] = q * scale[i - 1, j]
+                elif q < 0.0 and i < ny:
+                    qyn[i, j] = q * scale[i, j]
+        # continuity
+        for i in range(ny):
+            for j in range(nx):
+                div = (qxn[i, j + 1] - qxn[i, j]) / dx + (qyn[i + 1, j] - qyn[i, j]) / dy
+                hn = h[i, j] + dt * (rain[i, j] - div)
+                rain_in += rain[i, j] * dt * area
+                if infiltration > 0.0 and hn > 0.0:
+                    loss = min(hn, infiltration * dt)
+                    hn -= loss
+                    infil += loss * area
+                h[i, j] = max(hn, 0.0)
+        for i in range(ny):
+            outflow += (qxn[i, nx] - qxn[i, 0]) * dy * dt
+        for j in range(nx):
+            outflow += (qyn[ny, j] - qyn[0, j]) * dx * dt
+        qx, qxn = qxn, qx
+        qy, qyn = qyn, qy
+        vmax = vmax_new
+        t += dt
+        steps += 1
+        if abs(t - out_times[k_out]) < 1e-9:
+            for i in range(ny):
+                for j in range(nx):
+                    depth_out[k_out, i, j] = h[i, j]
+                    if h[i, j] > 10.0 * H_DRY:
+                        vx_out[k_out, i, j] = 0.5 * (qx[i, j] + qx[i, j + 1]) / h[i, j]
+                        vy_out[k_out, i, j] = 0.5 * (qy[i, j] + qy[i + 1, j]) / h[i, j]
+                    else:
+                        vx_out[k_out, i, j] = 0.0
+                        vy_out[k_out, i, j] = 0.0
+            k_out += 1
+    budget[0] = rain_in
+    budget[1] = infil
+    budget[2] = outflow
+    budget[3] = storage0
+    budget[4] = h.sum() * area
+    return steps

@@ -1,0 +1,266 @@
+"""The flood model: shallow water on a raster, rain from Gaussian clouds.
+
+The paper's model is the diffusive-wave approximation (du/dt - div(kappa grad
+u) = f with the Manning diffusivity). Its explicit step shrinks with dx^2 and
+collapses on ponded flat ground (kappa ~ |grad u|^-1/2). This module solves
+the **local-inertial** form instead (Bates et al. 2010; de Almeida et al.
+2012): the diffusive wave plus the local acceleration term, with implicit
+friction. It has the same steady states and flow regime (Manning friction,
+gravity-driven, no advection) and converges to the diffusive wave where
+inertia is small, but its explicit step is limited by the gravity-wave CFL
+(proportional to dx), needs no slope floor on flat ground, and with the
+positivity limiter never produces negative depth. Chosen over an implicit
+diffusive-wave step because that needs a nonlinear solve per step (Picard or
+Newton with sparse linear algebra), which at these grid sizes costs more than
+the inertial steps it saves. The outflow boundary uses normal depth with a
+slope floor ``s_min`` (the only place a floor is needed).
+
+Outputs on a time grid (90 s by default): depth, velocity (vx, vy) at cell
+centres, and the flooded mask (depth above a threshold, 1 cm by default).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from swarm.errors import InputError
+from swarm.flood import _kernels
+
+__all__ = ["BOUNDARY_CODES", "Cloud", "FloodResult", "FloodSetup", "run_flood"]
+
+#: Boundary kinds per side.
+BOUNDARY_CODES = {"closed": 0, "outflow": 1}
+
+
+@dataclass(frozen=True)
+class Cloud:
+    """A Gaussian rain cloud.
+
+    Attributes
+    ----------
+    x_m, y_m : float
+        Centre at t = 0, metres from the grid's west and north edges.
+    spread_m : float
+        Standard deviation of the Gaussian, m.
+    rate_mm_h : float
+        Peak rain rate at the centre, mm/h (>= 0).
+    vx_m_s, vy_m_s : float
+        Velocity of the centre (east, south), m/s.
+    """
+
+    x_m: float
+    y_m: float
+    spread_m: float
+    rate_mm_h: float
+    vx_m_s: float = 0.0
+    vy_m_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class FloodSetup:
+    """Everything one model run needs.
+
+    Attributes
+    ----------
+    z : ndarray (ny, nx)
+        Bed elevation, m. Row 0 is the north edge.
+    dx, dy : float
+        Cell size east-west and north-south, m.
+    manning : ndarray (ny, nx) or float
+        Manning coefficient, s m^-1/3 (> 0).
+    clouds : tuple of Cloud
+    duration_s : float
+    output_dt_s : float
+        Output interval (the planning step dT), s.
+    boundary : dict
+        Side ("west", "east", "north", "south") -> "closed" or "outflow".
+    infiltration_mm_h : float
+        Constant infiltration capacity, mm/h.
+    h0 : ndarray (ny, nx), optional
+        Initial depth, m (dry by default).
+    s_min : float
+        Slope floor of the outflow boundary.
+    theta : float
+        de Almeida et al. (2012) weighting of the old discharge with its
+        neighbours; 1 = the scheme of Bates et al. (2010), the default: with
+        0.7 a steep, shallow sheet flow (the tilted-plane test) oscillated at
+        the outlet at the default CFL, while 1.0 stayed steady.
+    cfl : float
+        Fraction of the gravity-wave CFL limit used as the step.
+    dt_max_s : float
+        Largest step, s (dry start).
+    flood_threshold_m : float
+        Depth above which a cell counts as flooded.
+    """
+
+    z: NDArray[np.float64]
+    dx: float
+    dy: float
+    manning: NDArray[np.float64] | float
+    clouds: tuple[Cloud, ...]
+    duration_s: float = 1800.0
+    output_dt_s: float = 90.0
+    boundary: dict[str, str] = field(
+        default_factory=lambda: {
+            "west": "outflow",
+            "east": "closed",
+            "north": "closed",
+            "south": "closed",
+        }
+    )
+    infiltration_mm_h: float = 0.0
+    h0: NDArray[np.float64] | None = None
+    s_min: float = 1e-3
+    theta: float = 1.0
+    cfl: float = 0.7
+    dt_max_s: float = 10.0
+    flood_threshold_m: float = 0.01
+
+    def check(self) -> None:
+        """Raise :class:`InputError` naming the first impossible value."""
+        z = np.asarray(self.z)
+        if z.ndim != 2 or z.shape[0] < 3 or z.shape[1] < 3:
+            raise InputError(f"grid must be at least 3x3 cells, got {z.shape}")
+        if not np.isfinite(z).all():
+            raise InputError("terrain has no-data holes (NaN/inf elevations); fill them first")
+        for name in ("dx", "dy", "duration_s", "output_dt_s", "cfl", "dt_max_s"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise InputError(f"{name} must be > 0, got {v}")
+        if self.output_dt_s > self.duration_s:
+            raise InputError(
+                f"output_dt_s ({self.output_dt_s}) is longer than duration_s ({self.duration_s})"
+            )
+        n = np.asarray(self.manning, dtype=float)
+        if not (np.isfinite(n).all() and (n > 0).all()):
+            raise InputError("manning coefficient must be > 0 everywhere")
+        if n.ndim == 2 and n.shape != z.shape:
+            raise InputError(f"manning map shape {n.shape} differs from the terrain {z.shape}")
+        for c in self.clouds:
+            if not (np.isfinite(c.rate_mm_h) and c.rate_mm_h >= 0):
+                raise InputError(f"rain rate must be >= 0 mm/h, got {c.rate_mm_h}")
+            if not (np.isfinite(c.spread_m) and c.spread_m > 0):
+                raise InputError(f"cloud spread must be > 0 m, got {c.spread_m}")
+        if not (self.infiltration_mm_h >= 0):
+            raise InputError(f"infiltration must be >= 0 mm/h, got {self.infiltration_mm_h}")
+        for side in ("west", "east", "north", "south"):
+            if self.boundary.get(side, "closed") not in BOUNDARY_CODES:
+                raise InputError(
+                    f"boundary.{side} must be one of {sorted(BOUNDARY_CODES)}, got {self.boundary[side]!r}"
+                )
+        unknown = set(self.boundary) - {"west", "east", "north", "south"}
+        if unknown:
+            raise InputError(f"unknown boundary side(s): {', '.join(sorted(unknown))}")
+        if not 0.0 < self.theta <= 1.0:
+            raise InputError(f"theta must be in (0, 1], got {self.theta}")
+        if self.h0 is not None and (np.asarray(self.h0) < 0).any():
+            raise InputError("initial depth h0 must be >= 0")
+
+
+@dataclass(frozen=True)
+class FloodResult:
+    """Model outputs on the output time grid.
+
+    Attributes
+    ----------
+    times_s : ndarray (T,)
+    depth, vx, vy : ndarray (T, ny, nx)
+        Depth (m) and depth-averaged velocity (m/s; vx east, vy south).
+    flooded : ndarray (T, ny, nx) of bool
+    budget : dict
+        Volumes in m^3: ``rain``, ``infiltrated``, ``outflow``,
+        ``storage_initial``, ``storage_final``; and ``mass_error``: the
+        relative imbalance (rain + initial - infiltrated - outflow - final) /
+        (rain + initial).
+    steps : int
+    wall_s : float
+    """
+
+    times_s: NDArray[np.float64]
+    depth: NDArray[np.float64]
+    vx: NDArray[np.float64]
+    vy: NDArray[np.float64]
+    flooded: NDArray[np.bool_]
+    budget: dict[str, float]
+    steps: int
+    wall_s: float
+
+
+def run_flood(setup: FloodSetup) -> FloodResult:
+    """Run the model (validated first).
+
+    Raises
+    ------
+    InputError
+        Impossible setup values (see :meth:`FloodSetup.check`).
+    """
+    setup.check()
+    z = np.ascontiguousarray(setup.z, dtype=np.float64)
+    ny, nx = z.shape
+    manning = np.ascontiguousarray(np.broadcast_to(np.asarray(setup.manning, float), z.shape))
+    h0 = np.zeros_like(z) if setup.h0 is None else np.ascontiguousarray(setup.h0, dtype=np.float64)
+    clouds = np.array(
+        [
+            [c.x_m, c.y_m, c.spread_m, c.rate_mm_h / 1000.0 / 3600.0, c.vx_m_s, c.vy_m_s]
+            for c in setup.clouds
+        ],
+        dtype=np.float64,
+    ).reshape(-1, 6)
+    n_out = int(round(setup.duration_s / setup.output_dt_s))
+    times = setup.output_dt_s * np.arange(1, n_out + 1, dtype=np.float64)
+    depth = np.zeros((n_out, ny, nx))
+    vx = np.zeros((n_out, ny, nx))
+    vy = np.zeros((n_out, ny, nx))
+    budget = np.zeros(5)
+    bc = np.array(
+        [
+            BOUNDARY_CODES[setup.boundary.get(s, "closed")]
+            for s in ("west", "east", "north", "south")
+        ],
+        dtype=np.int64,
+    )
+    t0 = time.perf_counter()
+    steps = _kernels.simulate(
+        z,
+        manning,
+        h0,
+        clouds,
+        setup.infiltration_mm_h / 1000.0 / 3600.0,
+        float(setup.dx),
+        float(setup.dy),
+        bc,
+        float(setup.s_min),
+        float(setup.theta),
+        float(setup.cfl),
+        float(setup.dt_max_s),
+        times,
+        depth,
+        vx,
+        vy,
+        budget,
+    )
+    wall = time.perf_counter() - t0
+    rain, infil, outflow, s0, s1 = (float(v) for v in budget)
+    total = rain + s0
+    err = (rain + s0 - infil - outflow - s1) / total if total > 0 else 0.0
+    return FloodResult(
+        times_s=times,
+        depth=depth,
+        vx=vx,
+        vy=vy,
+        flooded=depth > setup.flood_threshold_m,
+        budget={
+            "rain": rain,
+            "infiltrated": infil,
+            "outflow": outflow,
+            "storage_initial": s0,
+            "storage_final": s1,
+            "mass_error": err,
+        },
+        steps=int(steps),
+        wall_s=wall,
+    )

@@ -1,0 +1,116 @@
+"""Terrains: the paper's canyon and real DEMs.
+
+Grids are (ny, nx) arrays of bed elevation in metres, row 0 at the north
+edge, x growing east (columns) and y growing south (rows), cell size dx, dy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from swarm.errors import InputError, MapError
+
+__all__ = ["Terrain", "canyon", "load_dem"]
+
+
+@dataclass(frozen=True)
+class Terrain:
+    """Bed elevation on a regular grid.
+
+    Attributes
+    ----------
+    z : ndarray (ny, nx), m
+    dx, dy : float
+        Cell size east-west and north-south, m.
+    crs : str
+        CRS of the grid ("" for synthetic terrains).
+    transform : tuple of 6 floats
+        Affine geotransform (cell corner), as in :class:`swarm.geodesic.FloodMap`.
+    """
+
+    z: NDArray[np.float64]
+    dx: float
+    dy: float
+    crs: str = ""
+    transform: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0, -1.0, 0.0)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(ny, nx)."""
+        return (int(self.z.shape[0]), int(self.z.shape[1]))
+
+
+def canyon(
+    nx: int = 50,
+    ny: int = 50,
+    *,
+    length_x_m: float = 2000.0,
+    length_y_m: float = 1500.0,
+    floor_m: float = 100.0,
+    slope: float = 0.004,
+    wall_height_m: float = 40.0,
+    floor_width_m: float = 300.0,
+) -> Terrain:
+    """The paper's flood-prone valley: a canyon along x draining west.
+
+    The valley floor (``floor_width_m`` wide, centred at y = length_y/2) falls
+    towards x = 0 with ``slope``; the walls rise quadratically to
+    ``wall_height_m`` above the floor at the north and south edges. The
+    outflow is the west edge.
+    """
+    if nx < 3 or ny < 3:
+        raise InputError(f"grid must be at least 3x3 cells, got {ny}x{nx}")
+    dx = length_x_m / nx
+    dy = length_y_m / ny
+    x = (np.arange(nx) + 0.5) * dx
+    y = (np.arange(ny) + 0.5) * dy
+    yc = 0.5 * length_y_m
+    half = 0.5 * floor_width_m
+    off = np.maximum(np.abs(y - yc) - half, 0.0) / max(yc - half, 1e-9)
+    z = floor_m + slope * x[None, :] + wall_height_m * off[:, None] ** 2
+    return Terrain(z=z, dx=dx, dy=dy, transform=(dx, 0.0, 0.0, 0.0, -dy, length_y_m))
+
+
+def load_dem(
+    path: str | Path, *, window: tuple[int, int, int, int] | None = None, step: int = 1
+) -> Terrain:
+    """A DEM GeoTIFF (projected CRS in metres) as a :class:`Terrain`.
+
+    ``window`` = (row0, row1, col0, col1) crops it; ``step`` subsamples
+    (every ``step``-th cell, cell size multiplied accordingly).
+
+    Raises
+    ------
+    MapError
+        Missing or unreadable file, geographic CRS, or no-data cells.
+    """
+    import rasterio
+
+    p = Path(path)
+    if not p.is_file():
+        raise MapError(f"DEM file {p} does not exist")
+    try:
+        with rasterio.open(p) as ds:
+            if ds.crs is None or not ds.crs.is_projected:
+                raise MapError(f"DEM {p.name} must be in a projected CRS in metres, got {ds.crs}")
+            z = ds.read(1).astype(np.float64)
+            nodata = ds.nodata
+            tr = ds.transform
+            crs = ds.crs.to_string()
+    except rasterio.errors.RasterioIOError as exc:
+        raise MapError(f"cannot read DEM {p.name}: {exc}") from None
+    if nodata is not None:
+        z[z == nodata] = np.nan
+    r0, r1, c0, c1 = window if window is not None else (0, z.shape[0], 0, z.shape[1])
+    z = z[r0:r1:step, c0:c1:step]
+    if not np.isfinite(z).all():
+        raise MapError(f"DEM {p.name} has no-data holes in the window; fill or crop them")
+    dx = abs(tr.a) * step
+    dy = abs(tr.e) * step
+    x0 = tr.c + c0 * tr.a
+    y0 = tr.f + r0 * tr.e
+    return Terrain(z=z, dx=dx, dy=dy, crs=crs, transform=(dx, 0.0, x0, 0.0, -dy, y0))

@@ -1,0 +1,176 @@
+"""The flood model against analytic cases and its invariants."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarm.errors import InputError
+from swarm.flood import Cloud, FloodSetup, canyon, run_flood
+
+
+def _uniform_rain(rate_mm_h: float) -> tuple[Cloud, ...]:
+    """A cloud so wide that the rain is uniform to < 1e-6 over a few km."""
+    return (Cloud(x_m=0.0, y_m=0.0, spread_m=1e7, rate_mm_h=rate_mm_h),)
+
+
+def test_mass_is_conserved_on_the_canyon() -> None:
+    ter = canyon(50, 50)
+    r = run_flood(
+        FloodSetup(
+            z=ter.z, dx=ter.dx, dy=ter.dy, manning=0.03, clouds=(Cloud(1000, 750, 300, 290),)
+        )
+    )
+    b = r.budget
+    assert b["rain"] > 0 and b["outflow"] > 0  # water falls and leaves through the west edge
+    assert abs(b["mass_error"]) < 1e-3
+    assert abs(b["rain"] - b["outflow"] - b["storage_final"]) / b["rain"] < 1e-9
+
+
+def test_mass_is_conserved_with_infiltration_and_a_moving_cloud() -> None:
+    ter = canyon(40, 30)
+    r = run_flood(
+        FloodSetup(
+            z=ter.z,
+            dx=ter.dx,
+            dy=ter.dy,
+            manning=0.04,
+            clouds=(Cloud(500, 600, 250, 200, vx_m_s=0.5, vy_m_s=0.1), Cloud(1500, 900, 200, 100)),
+            infiltration_mm_h=20.0,
+        )
+    )
+    b = r.budget
+    assert b["infiltrated"] > 0
+    assert abs(b["mass_error"]) < 1e-9
+
+
+def test_depth_is_never_negative_on_rough_terrain() -> None:
+    rng = np.random.default_rng(3)
+    z = rng.uniform(0, 5, size=(40, 40))
+    r = run_flood(
+        FloodSetup(
+            z=z,
+            dx=10.0,
+            dy=10.0,
+            manning=0.02,
+            clouds=(Cloud(200, 200, 80, 500),),
+            duration_s=900,
+            output_dt_s=90,
+            boundary={"west": "outflow", "east": "outflow", "north": "outflow", "south": "outflow"},
+        )
+    )
+    assert (r.depth >= 0).all()
+    assert np.isfinite(r.vx).all() and np.isfinite(r.vy).all()
+    assert abs(r.budget["mass_error"]) < 1e-9
+
+
+def test_tilted_plane_reaches_the_manning_sheet_flow_depth() -> None:
+    """Uniform rain r on a plane of slope S draining west: at steady state the
+    unit discharge at distance L from the closed east edge is q = r L and the
+    depth is h = (q n / sqrt(S))^(3/5) (Manning, wide sheet)."""
+    nx, dx, slope, n, rate = 50, 10.0, 0.01, 0.03, 100.0
+    x = (np.arange(nx) + 0.5) * dx
+    z = np.tile(slope * x, (3, 1))
+    r = run_flood(
+        FloodSetup(
+            z=z,
+            dx=dx,
+            dy=dx,
+            manning=n,
+            clouds=_uniform_rain(rate),
+            duration_s=4 * 3600,
+            output_dt_s=1800,
+            boundary={"west": "outflow", "east": "closed", "north": "closed", "south": "closed"},
+            s_min=slope,
+        )
+    )
+    rain = rate / 1000 / 3600
+    depth = r.depth[-1, 1]
+    # steady: the last two outputs agree
+    assert np.abs(r.depth[-1] - r.depth[-2]).max() < 1e-4
+    # compare away from the ends: near the closed east edge (L of a few cells)
+    # the first-order O(dx) offset between a cell's depth and its outflow face
+    # dominates; the continuum solution is taken at the cell centre
+    j = np.arange(5, nx - 15)
+    q = rain * (nx * dx - x[j])
+    expected = (q * n / np.sqrt(slope)) ** 0.6
+    assert depth[j] == pytest.approx(expected, rel=0.03)
+    # and the outflow matches the rain on the plane
+    assert r.budget["outflow"] == pytest.approx(
+        r.budget["rain"] - r.budget["storage_final"], rel=1e-9
+    )
+
+
+def test_lake_at_rest_stays_at_rest() -> None:
+    n = 40
+    yy, xx = np.mgrid[0:n, 0:n]
+    z = 0.15 * ((xx - 20) ** 2 + (yy - 20) ** 2) ** 0.5 + 0.3 * np.sin(xx / 3.0)
+    eta = 2.0
+    h0 = np.maximum(eta - z, 0.0)
+    assert (h0 > 0).sum() > 100 and (h0 == 0).sum() > 100  # a lake with dry banks
+    r = run_flood(
+        FloodSetup(
+            z=z, dx=5.0, dy=5.0, manning=0.03, clouds=(), h0=h0, duration_s=1800, output_dt_s=300,
+            boundary={"west": "closed", "east": "closed", "north": "closed", "south": "closed"},
+        )
+    )  # fmt: skip
+    assert np.abs(r.depth - h0).max() < 1e-9
+    assert np.abs(r.vx).max() < 1e-9 and np.abs(r.vy).max() < 1e-9
+
+
+def test_symmetric_problem_gives_symmetric_flood() -> None:
+    ter = canyon(40, 30)  # symmetric about the valley axis (north-south mirror)
+    assert np.array_equal(ter.z, ter.z[::-1])
+    r = run_flood(
+        FloodSetup(
+            z=ter.z, dx=ter.dx, dy=ter.dy, manning=0.03,
+            clouds=(Cloud(1000, 750, 300, 290),),  # on the axis (y = 1500 / 2)
+        )
+    )  # fmt: skip
+    d = r.depth[-1]
+    assert d.max() > 0.05
+    assert np.abs(d - d[::-1]).max() < 1e-9 * d.max()
+    assert np.abs(r.vy[-1] + r.vy[-1][::-1]).max() < 1e-9  # vy flips sign in the mirror
+    assert np.abs(r.vx[-1] - r.vx[-1][::-1]).max() < 1e-9
+
+
+def test_outputs_are_on_the_time_grid() -> None:
+    ter = canyon(20, 20)
+    r = run_flood(
+        FloodSetup(
+            z=ter.z, dx=ter.dx, dy=ter.dy, manning=0.03, clouds=(Cloud(1000, 750, 300, 290),)
+        )
+    )
+    assert np.allclose(r.times_s, np.arange(1, 21) * 90.0)
+    assert r.depth.shape == r.vx.shape == r.vy.shape == r.flooded.shape == (20, 20, 20)
+    assert np.array_equal(r.flooded, r.depth > 0.01)
+    # rain keeps falling: stored water grows over the first steps
+    assert r.depth[1].sum() > r.depth[0].sum()
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"clouds": (Cloud(0, 0, 100, -5),)}, "rain rate"),
+        ({"manning": 0.0}, "manning"),
+        ({"manning": -0.01}, "manning"),
+        ({"z": np.zeros((2, 10))}, "3x3"),
+        ({"z": np.where(np.eye(10) > 0, np.nan, 0.0)}, "no-data"),
+        ({"dx": 0.0}, "dx"),
+        ({"output_dt_s": 5000.0}, "output_dt_s"),
+        ({"boundary": {"west": "wall"}}, "boundary.west"),
+        ({"boundary": {"up": "closed"}}, "unknown boundary"),
+        ({"infiltration_mm_h": -1.0}, "infiltration"),
+    ],
+)
+def test_bad_setups_raise_input_error(change: dict[str, object], message: str) -> None:
+    base: dict[str, object] = {
+        "z": np.zeros((10, 10)),
+        "dx": 10.0,
+        "dy": 10.0,
+        "manning": 0.03,
+        "clouds": (Cloud(50, 50, 20, 10),),
+    }
+    base.update(change)
+    with pytest.raises(InputError, match=message):
+        run_flood(FloodSetup(**base))  # type: ignore[arg-type]
