@@ -210,7 +210,8 @@ def run_flood(setup: FloodSetup) -> FloodResult:
         ],
         dtype=np.float64,
     ).reshape(-1, 6)
-    n_out = int(round(setup.duration_s / setup.output_dt_s))
+    # outputs every output_dt_s; the run ends at the last full output step
+    n_out = int(np.floor(setup.duration_s / setup.output_dt_s + 1e-9))
     times = setup.output_dt_s * np.arange(1, n_out + 1, dtype=np.float64)
     depth = np.zeros((n_out, ny, nx))
     vx = np.zeros((n_out, ny, nx))
