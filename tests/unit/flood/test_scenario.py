@@ -1,0 +1,115 @@
+"""Scenario files: bundled ones load, user files are validated key by key."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rasterio
+from rasterio.transform import from_origin
+
+from swarm.errors import InputError, MapError
+from swarm.flood import bundled_scenarios, load_scenario
+
+CANYON = """
+name = "mine"
+duration_s = 900.0
+output_dt_s = 90.0
+[terrain]
+kind = "canyon"
+nx = 20
+ny = 16
+[[clouds]]
+x_m = 1000.0
+y_m = 750.0
+spread_m = 300.0
+rate_mm_h = 290.0
+[manning]
+default = 0.03
+zones = [{ rows = [0, 4], cols = [0, 20], value = 0.08 }]
+[boundary]
+west = "outflow"
+[priors]
+rain_rate = { mean = 290.0, std_rel = 0.15, unit = "mm/h" }
+manning = { mean = 0.03, std = 0.0045 }
+"""
+
+
+def _write(tmp_path: Path, text: str, name: str = "s.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def test_bundled_scenarios_load() -> None:
+    assert {"canyon", "bigtujunga"} <= set(bundled_scenarios())
+    c = load_scenario("canyon")
+    assert c.terrain.shape == (50, 50)
+    assert c.terrain.dx == pytest.approx(40.0) and c.terrain.dy == pytest.approx(30.0)
+    assert c.parameter_names == ("rain_rate", "cloud_x", "cloud_y", "manning")
+    stds = {p.name: p.std / p.mean for p in c.priors}
+    assert all(v == pytest.approx(0.15) for v in stds.values())
+    assert c.clouds[0].rate_mm_h == 290.0 and c.duration_s == 1800.0
+    b = load_scenario("bigtujunga")
+    assert b.terrain.shape == (200, 200) and b.terrain.dx == pytest.approx(30.0)
+    assert b.terrain.crs == "EPSG:32611"
+    assert 300 < b.terrain.z.min() < b.terrain.z.max() < 1000
+
+
+def test_user_file_with_zones_and_parameters(tmp_path: Path) -> None:
+    sc = load_scenario(_write(tmp_path, CANYON))
+    assert sc.name == "mine" and sc.terrain.shape == (16, 20)
+    assert sc.manning[0, 0] == 0.08 and sc.manning[10, 10] == 0.03
+    setup = sc.setup({"rain_rate": 200.0, "manning": 0.05})
+    assert setup.clouds[0].rate_mm_h == 200.0
+    n = np.asarray(setup.manning)
+    assert n[10, 10] == 0.05 and n[0, 0] == 0.08  # zones keep their own value
+    with pytest.raises(InputError, match="unknown parameter 'wind'"):
+        sc.setup({"wind": 3.0})
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        ('name = "mine"', 'name = "mine"\ncolour = "red"', "unknown key.*colour"),
+        ("rate_mm_h = 290.0", "rate_mm_h = -1.0", "rate_mm_h must be >= 0"),
+        ("default = 0.03", "default = 0.0", "manning.default must be > 0"),
+        ("nx = 20", "nx = 2", "at least 3x3"),
+        ("spread_m = 300.0", "spread_m = 300.0\nheight = 3", r"clouds\[0\].*unknown key"),
+        ('west = "outflow"', 'west = "sink"', "boundary.west"),
+        ('kind = "canyon"', 'kind = "moon"', "terrain.kind"),
+        ("std_rel = 0.15", "std_rel = 0.0", "std must be > 0"),
+        ("rain_rate = {", "wind = {", "priors.wind: unknown parameter"),
+        ("value = 0.08", "value = -0.08", "value must be > 0"),
+    ],
+)
+def test_bad_scenarios_name_the_problem(tmp_path: Path, old: str, new: str, message: str) -> None:
+    assert old in CANYON
+    with pytest.raises(InputError, match=message):
+        load_scenario(_write(tmp_path, CANYON.replace(old, new, 1)))
+
+
+def test_unknown_scenario_and_broken_toml(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="unknown scenario 'nowhere'"):
+        load_scenario("nowhere")
+    with pytest.raises(InputError, match="cannot read scenario"):
+        load_scenario(_write(tmp_path, "name = [unclosed"))
+
+
+def test_dem_with_holes_is_refused(tmp_path: Path) -> None:
+    dem = tmp_path / "dem.tif"
+    z = np.full((20, 20), 100.0, dtype=np.float32)
+    z[5, 5] = -9999.0
+    with rasterio.open(
+        dem, "w", driver="GTiff", width=20, height=20, count=1, dtype="float32",
+        crs="EPSG:32611", transform=from_origin(400000, 3800000, 30, 30), nodata=-9999.0,
+    ) as ds:  # fmt: skip
+        ds.write(z, 1)
+    text = CANYON.replace('kind = "canyon"\nnx = 20\nny = 16', 'kind = "dem"\npath = "dem.tif"')
+    with pytest.raises(MapError, match="no-data holes"):
+        load_scenario(_write(tmp_path, text))
+    # a window that avoids the hole works
+    ok = text.replace('path = "dem.tif"', 'path = "dem.tif"\nwindow = [8, 20, 0, 20]')
+    sc = load_scenario(_write(tmp_path, ok, "ok.toml"))
+    assert sc.terrain.shape == (12, 20)
