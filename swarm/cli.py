@@ -84,6 +84,22 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     cov.add_argument("--out", default="out/coverage", help="output folder")
 
+    ground = sub.add_parser("ground", help="ground-station numerics")
+    ground_sub = ground.add_subparsers(dest="what", required=True, parser_class=_Parser)
+    ens = ground_sub.add_parser(
+        "ensemble", help="flood ensemble + PCE fit + hold-out check -> coefficient database"
+    )
+    ens.add_argument(
+        "--scenario", default="canyon", help="bundled name (canyon, bigtujunga) or TOML file"
+    )
+    ens.add_argument("--members", type=int, default=20, help="ensemble members for the fit")
+    ens.add_argument("--holdout", type=int, default=10, help="extra members to validate the PCE on")
+    ens.add_argument("--order", type=int, default=1, help="Hermite PCE total order")
+    ens.add_argument("--seed", type=int, default=0)
+    ens.add_argument("--out", default="db.h5", help="database file (HDF5)")
+    ens.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    ens.add_argument("--no-progress", action="store_true")
+
     exp = sub.add_parser("experiment", help="reproduce the papers' experiments")
     exp_sub = exp.add_subparsers(dest="what", required=True, parser_class=_Parser)
     ecov = exp_sub.add_parser("coverage", help="Tables 1-2 of the coverage paper")
@@ -125,6 +141,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             from swarm.routing import cli_coverage
 
             result = cli_coverage.run_plan(args)
+        elif args.command == "ground" and args.what == "ensemble":
+            result = _ground_ensemble(args)
         elif args.command == "experiment" and args.what == "coverage":
             from swarm.routing import experiment
 
@@ -142,6 +160,38 @@ def main(argv: Sequence[str] | None = None) -> int:
         json.dump(result, sys.stdout)
         sys.stdout.write("\n")
     return 0
+
+
+def _ground_ensemble(args: argparse.Namespace) -> dict[str, Any]:
+    from swarm.flood.scenario import load_scenario
+    from swarm.pce.build import build_database
+
+    scenario = load_scenario(args.scenario)
+    rep = build_database(
+        scenario,
+        Path(args.out),
+        members=args.members,
+        holdout=args.holdout,
+        order=args.order,
+        seed=args.seed,
+        progress=not (args.no_progress or args.json),
+    )
+    out = rep.as_json()
+    if not args.json:
+        err = out["holdout_rel_error"]
+        print(
+            f"scenario {scenario.name}: {rep.members} members (+{rep.holdout} hold-out), "
+            f"{rep.grid[0]}x{rep.grid[1]} cells, {rep.steps} steps, order {rep.order}"
+        )
+        print(f"ensemble {rep.ensemble_s:.2f} s, fit {rep.fit_s:.3f} s, total {rep.total_s:.2f} s")
+        if err:
+            print(
+                "hold-out relative error: velocity "
+                f"{err['velocity']:.3f} (always-wet {out['holdout_always_wet']['velocity']:.3f}, "
+                f"wet/dry edge {out['holdout_wet_dry_edge']['velocity']:.3f}), depth {err['depth']:.3f}"
+            )
+        print(f"wrote {rep.path} (content sha256 {rep.content_sha256[:16]}...)")
+    return out
 
 
 def class_costs_arg(args: argparse.Namespace) -> Any:

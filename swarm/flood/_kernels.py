@@ -33,7 +33,7 @@ G = 9.81
 H_DRY = 1e-4
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def rain_field(
     clouds: np.ndarray, t: float, xc: np.ndarray, yc: np.ndarray, out: np.ndarray
 ) -> None:
@@ -61,7 +61,7 @@ def rain_field(
                 out[i, j] += ey[i] * ex[j]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def simulate(
     z: np.ndarray,
     manning: np.ndarray,
@@ -101,6 +101,8 @@ def simulate(
     xc = (np.arange(nx) + 0.5) * dx
     yc = (np.arange(ny) + 0.5) * dy
     area = dx * dy
+    idx = 1.0 / dx
+    idy = 1.0 / dy
     rain_in = 0.0
     infil = 0.0
     outflow = 0.0
@@ -109,13 +111,13 @@ def simulate(
     steps = 0
     k_out = 0
     vmax = 0.0
+    hmax = h.max()
     moving = False
     for c in range(clouds.shape[0]):
         if clouds[c, 4] != 0.0 or clouds[c, 5] != 0.0:
             moving = True
     while k_out < out_times.shape[0]:
         # time step: CFL on the gravity-wave speed plus the flow speed
-        hmax = h.max()
         dt = dt_max
         if hmax > H_DRY:
             dt = min(dt, alpha * min(dx, dy) / (np.sqrt(G * hmax) + vmax))
@@ -124,6 +126,9 @@ def simulate(
         if moving or steps == 0:
             rain_field(clouds, t + 0.5 * dt, xc, yc, rain)
         vmax_new = 0.0
+        gdt = G * dt
+        gdt_dx = gdt / dx
+        gdt_dy = gdt / dy
         # momentum, interior x faces
         for i in range(ny):
             for j in range(1, nx):
@@ -137,12 +142,12 @@ def simulate(
                 q = qx[i, j]
                 if theta < 1.0 and 1 < j < nx - 1:
                     q = theta * q + 0.5 * (1.0 - theta) * (qx[i, j - 1] + qx[i, j + 1])
-                num = q - G * hf * dt * (er - el) / dx
-                den = 1.0 + G * dt * nf * nf * abs(qx[i, j]) / (hf * hf * np.cbrt(hf))
-                qxn[i, j] = num / den
-                vnew = abs(qxn[i, j]) / hf
-                if vnew > vmax_new:
-                    vmax_new = vnew
+                num = q - gdt_dx * hf * (er - el)
+                den = 1.0 + gdt * nf * nf * abs(qx[i, j]) / (hf * hf * np.cbrt(hf))
+                qn = num / den
+                qxn[i, j] = qn
+                if abs(qn) > vmax_new * hf:
+                    vmax_new = abs(qn) / hf
         for i in range(1, ny):
             for j in range(nx):
                 eu = h[i - 1, j] + z[i - 1, j]
@@ -155,12 +160,12 @@ def simulate(
                 q = qy[i, j]
                 if theta < 1.0 and 1 < i < ny - 1:
                     q = theta * q + 0.5 * (1.0 - theta) * (qy[i - 1, j] + qy[i + 1, j])
-                num = q - G * hf * dt * (ed - eu) / dy
-                den = 1.0 + G * dt * nf * nf * abs(qy[i, j]) / (hf * hf * np.cbrt(hf))
-                qyn[i, j] = num / den
-                vnew = abs(qyn[i, j]) / hf
-                if vnew > vmax_new:
-                    vmax_new = vnew
+                num = q - gdt_dy * hf * (ed - eu)
+                den = 1.0 + gdt * nf * nf * abs(qy[i, j]) / (hf * hf * np.cbrt(hf))
+                qn = num / den
+                qyn[i, j] = qn
+                if abs(qn) > vmax_new * hf:
+                    vmax_new = abs(qn) / hf
         # boundary faces: closed or free outflow at normal depth
         for i in range(ny):
             qxn[i, 0] = 0.0
@@ -210,16 +215,22 @@ def simulate(
                 elif q < 0.0 and i < ny:
                     qyn[i, j] = q * scale[i, j]
         # continuity
+        hmax = 0.0
+        rsum = 0.0
         for i in range(ny):
             for j in range(nx):
-                div = (qxn[i, j + 1] - qxn[i, j]) / dx + (qyn[i + 1, j] - qyn[i, j]) / dy
+                div = (qxn[i, j + 1] - qxn[i, j]) * idx + (qyn[i + 1, j] - qyn[i, j]) * idy
                 hn = h[i, j] + dt * (rain[i, j] - div)
-                rain_in += rain[i, j] * dt * area
+                rsum += rain[i, j]
                 if infiltration > 0.0 and hn > 0.0:
                     loss = min(hn, infiltration * dt)
                     hn -= loss
                     infil += loss * area
-                h[i, j] = max(hn, 0.0)
+                hn = max(hn, 0.0)
+                h[i, j] = hn
+                if hn > hmax:
+                    hmax = hn
+        rain_in += rsum * dt * area
         for i in range(ny):
             outflow += (qxn[i, nx] - qxn[i, 0]) * dy * dt
         for j in range(nx):

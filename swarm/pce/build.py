@@ -1,0 +1,207 @@
+"""From a flood scenario to a coefficient database: ensemble, fit, hold-out.
+
+The ground station's numerics in one call (:func:`build_database`):
+
+1. sample ``members`` parameter vectors from the scenario's priors (Latin
+   hypercube, seeded) plus ``holdout`` more for validation (another seed);
+2. run the flood model for each (parallel threads: the numba kernel
+   releases the GIL; or any :class:`concurrent.futures.Executor`);
+3. fit a Hermite PCE of the chosen order to vx, vy and depth at every cell
+   and output step;
+4. evaluate it on the hold-out members: relative error overall and per step,
+   and split into the cells wet in every member at that step ("always wet")
+   and the cells wet in some members only (the wet/dry edge, where a smooth
+   expansion of a field that switches on and off does worst);
+5. write the database (:mod:`swarm.pce.database`).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from concurrent.futures import Executor, ThreadPoolExecutor
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from swarm.errors import InputError
+from swarm.flood.model import run_flood
+from swarm.flood.scenario import Scenario
+from swarm.pce.database import CoefficientDatabase, GridInfo, write_database
+from swarm.pce.ensemble import run_ensemble
+from swarm.pce.expansion import HoldoutError, fit_pce, holdout_error, n_terms
+from swarm.pce.sampling import Prior, sample_priors, to_xi
+
+__all__ = ["BuildReport", "build_database", "run_member"]
+
+VARS = ("vx", "vy", "depth")
+
+
+def run_member(scenario: Scenario, params: npt.NDArray[np.float64]) -> dict[str, np.ndarray]:
+    """One ensemble member: the flood model at ``params`` (prior order)."""
+    values = dict(zip(scenario.parameter_names, (float(v) for v in params), strict=True))
+    r = run_flood(scenario.setup(values))
+    return {"vx": r.vx, "vy": r.vy, "depth": r.depth}
+
+
+@dataclass(frozen=True)
+class BuildReport:
+    """What :func:`build_database` did, for the command's output."""
+
+    path: str
+    members: int
+    holdout: int
+    order: int
+    grid: tuple[int, int]
+    steps: int
+    ensemble_s: float
+    fit_s: float
+    total_s: float
+    holdout_rel_error: dict[str, float]
+    holdout_always_wet: dict[str, float]
+    holdout_wet_dry_edge: dict[str, float]
+    holdout_per_step: dict[str, list[float]]
+    content_sha256: str
+
+    def as_json(self) -> dict[str, Any]:
+        """Plain-JSON form (NaN as None)."""
+
+        def clean(v: Any) -> Any:
+            if isinstance(v, float):
+                return None if not np.isfinite(v) else round(v, 6)
+            if isinstance(v, dict):
+                return {k: clean(x) for k, x in v.items()}
+            if isinstance(v, list | tuple):
+                return [clean(x) for x in v]
+            return v
+
+        return {k: clean(v) for k, v in self.__dict__.items()}
+
+
+def _priors(scenario: Scenario) -> list[Prior]:
+    if not scenario.priors:
+        raise InputError(f"scenario {scenario.name!r} has no [priors]: nothing to expand over")
+    return [Prior(p.name, p.mean, p.std, p.unit) for p in scenario.priors]
+
+
+def build_database(
+    scenario: Scenario,
+    out: str | Path,
+    *,
+    members: int = 20,
+    holdout: int = 10,
+    order: int = 1,
+    seed: int = 0,
+    executor: Executor | None = None,
+    progress: bool = True,
+) -> BuildReport:
+    """Run the ensemble, fit the PCE, validate it and write the database.
+
+    Raises
+    ------
+    InputError
+        No priors, too few members for the order, bad counts.
+    """
+    if members < 1 or holdout < 0:
+        raise InputError(f"members must be >= 1 and holdout >= 0, got {members}, {holdout}")
+    if order < 1:
+        raise InputError(f"order must be >= 1, got {order}")
+    priors = _priors(scenario)
+    need = n_terms(len(priors), order)
+    if members < need:
+        raise InputError(
+            f"{members} members cannot fit an order-{order} PCE in {len(priors)} parameters "
+            f"({need} terms); use --members {need} or more"
+        )
+    t0 = time.perf_counter()
+    params, xi = sample_priors(priors, members, seed=seed)
+    fn = partial(run_member, scenario)
+    own = executor is None
+    ex = executor or ThreadPoolExecutor(max_workers=min(os.cpu_count() or 1, max(members, 1)))
+    try:
+        train = run_ensemble(fn, params, executor=ex, progress=progress)
+        test: dict[str, np.ndarray] = {}
+        xi_t = np.zeros((0, len(priors)))
+        if holdout > 0:
+            p_t, xi_t = sample_priors(priors, holdout, seed=seed + 1_000_003, method="random")
+            test = run_ensemble(fn, p_t, executor=ex, progress=progress)
+    finally:
+        if own:
+            ex.shutdown()
+    t1 = time.perf_counter()
+    pces = {v: fit_pce(xi, train[v], order, transform=priors) for v in VARS}
+    t2 = time.perf_counter()
+    errs: dict[str, HoldoutError] = {}
+    overall: dict[str, float] = {}
+    wet: dict[str, float] = {}
+    edge: dict[str, float] = {}
+    per_step: dict[str, list[float]] = {}
+    if holdout > 0:
+        thr = scenario.flood_threshold_m
+        all_depth = np.concatenate([train["depth"], test["depth"]])
+        wet_all = (all_depth > thr).all(axis=0)  # (T, ny, nx)
+        wet_any = (all_depth > thr).any(axis=0)
+        edge_mask = wet_any & ~wet_all
+        for v in VARS:
+            e_edge = holdout_error(pces[v], xi_t, test[v], mask=edge_mask)
+            e_wet = holdout_error(pces[v], xi_t, test[v], mask=wet_all)
+            errs[v] = e_edge
+            overall[v] = float(e_edge.overall)
+            edge[v] = (
+                float(e_edge.masked_overall) if e_edge.masked_overall is not None else float("nan")
+            )
+            wet[v] = (
+                float(e_wet.masked_overall) if e_wet.masked_overall is not None else float("nan")
+            )
+            per_step[v] = [float(x) for x in e_edge.per_step]
+        # the velocity as a vector field: combine vx and vy
+        px = pces["vx"].evaluate(xi_t)
+        py = pces["vy"].evaluate(xi_t)
+        num = (px - test["vx"]) ** 2 + (py - test["vy"]) ** 2
+        den = test["vx"] ** 2 + test["vy"] ** 2
+        overall["velocity"] = float(np.sqrt(num.sum() / den.sum()))
+        for name, m in (("velocity", wet_all), ("velocity_edge", edge_mask)):
+            mm = np.broadcast_to(m, num.shape)
+            val = (
+                float(np.sqrt(num[mm].sum() / den[mm].sum())) if den[mm].sum() > 0 else float("nan")
+            )
+            (wet if name == "velocity" else edge)["velocity"] = val
+    ter = scenario.terrain
+    a, _, c, _, e, f = ter.transform
+    grid = GridInfo(
+        ny=ter.shape[0],
+        nx=ter.shape[1],
+        dx_m=float(a),
+        dy_m=float(e),
+        crs=ter.crs,
+        origin=(float(c), float(f)),
+    )
+    times = np.arange(1, train["vx"].shape[1] + 1) * scenario.output_dt_s
+    db = CoefficientDatabase.from_pces(grid, times, pces, members=members, holdout=errs or None)
+    digest = write_database(out, db)
+    t3 = time.perf_counter()
+    return BuildReport(
+        path=str(out),
+        members=members,
+        holdout=holdout,
+        order=order,
+        grid=ter.shape,
+        steps=int(times.size),
+        ensemble_s=t1 - t0,
+        fit_s=t2 - t1,
+        total_s=t3 - t0,
+        holdout_rel_error=overall,
+        holdout_always_wet=wet,
+        holdout_wet_dry_edge=edge,
+        holdout_per_step=per_step,
+        content_sha256=digest,
+    )
+
+
+def xi_of(priors: list[Prior], params: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Standard-normal coordinates of physical parameters (re-export for tools)."""
+    return to_xi(priors, params)

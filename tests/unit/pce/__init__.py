@@ -1,0 +1,1 @@
+"""Tests of the polynomial-chaos layer (:mod:`swarm.pce`)."""

@@ -1,0 +1,92 @@
+"""Scenario -> ensemble -> PCE -> database, and the ``swarm ground ensemble`` command."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm.errors import InputError
+from swarm.flood import load_scenario
+from swarm.pce import read_database
+from swarm.pce.build import build_database, run_member
+
+SMALL = """
+name = "small"
+duration_s = 540.0
+output_dt_s = 90.0
+[terrain]
+kind = "canyon"
+nx = 16
+ny = 12
+[[clouds]]
+x_m = 1000.0
+y_m = 750.0
+spread_m = 300.0
+rate_mm_h = 290.0
+[manning]
+default = 0.03
+[boundary]
+west = "outflow"
+[priors]
+rain_rate = { mean = 290.0, std_rel = 0.15, unit = "mm/h" }
+manning = { mean = 0.03, std_rel = 0.15, unit = "s m^-1/3" }
+"""
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    p = tmp_path_factory.mktemp("sc") / "small.toml"
+    p.write_text(SMALL)
+    return p
+
+
+def test_build_writes_a_database_that_reproduces_the_members(small: Path, tmp_path: Path) -> None:
+    sc = load_scenario(small)
+    rep = build_database(sc, tmp_path / "db.h5", members=12, holdout=4, order=2, progress=False)
+    db = read_database(tmp_path / "db.h5")
+    assert db.content_sha256 == rep.content_sha256
+    assert db.members == 12 and db.order == 2 and (db.grid.ny, db.grid.nx) == (12, 16)
+    assert np.allclose(db.times_s, np.arange(1, 7) * 90.0)
+    assert [p.name for p in db.priors] == ["rain_rate", "manning"]
+    # the expansion at the prior mean is close to the model run at the mean
+    mean_run = run_member(sc, np.array([290.0, 0.03]))
+    pred = db.pce("depth").evaluate(np.zeros(2))
+    scale = np.abs(mean_run["depth"]).max()
+    assert np.abs(pred - mean_run["depth"]).max() < 0.05 * scale
+    # hold-out figures are there and sane
+    for v in ("vx", "vy", "depth", "velocity"):
+        assert 0.0 <= rep.holdout_rel_error[v] < 1.0
+    assert len(rep.holdout_per_step["depth"]) == 6
+
+
+def test_too_few_members_fail_before_running(small: Path, tmp_path: Path) -> None:
+    sc = load_scenario(small)
+    with pytest.raises(InputError, match="5 members cannot fit an order-2 PCE in 2 parameters"):
+        build_database(sc, tmp_path / "x.h5", members=5, order=2, progress=False)
+    assert not (tmp_path / "x.h5").exists()
+
+
+def test_ground_ensemble_command_json(small: Path, tmp_path: Path) -> None:
+    out = tmp_path / "db.h5"
+    proc = subprocess.run(
+        [sys.executable, "-m", "swarm.cli", "ground", "ensemble", "--scenario", str(small),
+         "--members", "6", "--holdout", "3", "--out", str(out), "--json"],
+        capture_output=True, text=True, timeout=120, check=False,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    res = json.loads(proc.stdout)
+    for key in ("members", "grid", "steps", "fit_s", "holdout_rel_error", "path"):
+        assert key in res
+    assert res["members"] == 6 and res["grid"] == [12, 16] and res["steps"] == 6
+    assert Path(res["path"]) == out and out.is_file()
+    bad = subprocess.run(
+        [sys.executable, "-m", "swarm.cli", "ground", "ensemble", "--scenario", "nowhere"],
+        capture_output=True, text=True, timeout=60, check=False,
+    )  # fmt: skip
+    assert bad.returncode == 2 and bad.stderr.startswith("swarm: error: unknown scenario")
+    assert "Traceback" not in bad.stderr

@@ -1,0 +1,311 @@
+"""Tests of the HDF5 coefficient database (:mod:`swarm.pce.database`)."""
+
+from __future__ import annotations
+
+import os
+import random
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+import swarm
+from swarm.errors import InputError
+from swarm.pce import (
+    CoefficientDatabase,
+    DatabaseError,
+    GridInfo,
+    HoldoutError,
+    Prior,
+    assemble_chunks,
+    database_bytes_chunks,
+    file_sha256,
+    fit_pce,
+    holdout_error,
+    multi_indices,
+    read_coefficient_step,
+    read_database,
+    sample_priors,
+    verify_database,
+    write_database,
+)
+from swarm.pce import database as dbmod
+
+PRIORS = (
+    Prior("manning_n", 0.035, 0.015, "s m^-1/3"),
+    Prior("rain_rate", 20.0, 8.0, "mm h^-1"),
+)
+T, NY, NX = 3, 4, 5
+GRID = GridInfo(ny=NY, nx=NX, dx_m=10.0, dy_m=-10.0, crs="EPSG:32617", origin=(500000.0, 3.8e6))
+
+
+def _db() -> CoefficientDatabase:
+    rng = np.random.default_rng(0)
+    p1 = 3  # k = 2, order 1
+    coef = {v: rng.normal(size=(p1, T, NY, NX)) for v in ("vx", "vy", "depth")}
+    return CoefficientDatabase(
+        grid=GRID,
+        times_s=np.array([0.0, 600.0, 1200.0]),
+        priors=PRIORS,
+        order=1,
+        indices=multi_indices(2, 1),
+        coef=coef,
+        members=40,
+        holdout={
+            "vx": HoldoutError(0.02, np.array([np.nan, 0.01, 0.03]), 0.005, np.array([0.0, 1, 2])),
+            "vy": HoldoutError(0.04, np.array([0.1, 0.02, 0.03])),
+        },
+        created="2026-05-01T12:00:00+00:00",
+    )
+
+
+@pytest.fixture
+def written(tmp_path: Path) -> tuple[Path, CoefficientDatabase, str]:
+    db = _db()
+    path = tmp_path / "coef.h5"
+    digest = write_database(path, db)
+    return path, db, digest
+
+
+def _assert_same(a: CoefficientDatabase, b: CoefficientDatabase) -> None:
+    assert a.grid == b.grid
+    np.testing.assert_array_equal(a.times_s, b.times_s)
+    assert a.priors == b.priors
+    assert a.order == b.order and a.members == b.members
+    np.testing.assert_array_equal(a.indices, b.indices)
+    assert a.variables == b.variables
+    for v in a.coef:
+        assert a.coef[v].dtype == b.coef[v].dtype == np.float32
+        np.testing.assert_array_equal(a.coef[v], b.coef[v])
+    assert a.holdout.keys() == b.holdout.keys()
+    for v, ha in a.holdout.items():
+        hb = b.holdout[v]
+        assert ha.overall == hb.overall and ha.masked_overall == hb.masked_overall
+        np.testing.assert_array_equal(ha.per_step, hb.per_step)
+        if ha.masked_per_step is None:
+            assert hb.masked_per_step is None
+        else:
+            np.testing.assert_array_equal(ha.masked_per_step, hb.masked_per_step)
+    assert a.created == b.created and a.software_version == b.software_version
+
+
+def test_round_trip_all_fields(written: tuple[Path, CoefficientDatabase, str]) -> None:
+    path, db, digest = written
+    back = read_database(path)
+    _assert_same(db, back)
+    assert back.software_version == swarm.__version__
+    assert back.content_sha256 == digest and len(digest) == 64
+    assert verify_database(path) == digest
+    assert back.holdout["vx"].masked_overall == 0.005 and "depth" not in back.holdout
+    assert [p.name for p in os.scandir(path.parent)] == ["coef.h5"]  # no temp file left
+
+
+def test_content_hash_is_deterministic(tmp_path: Path) -> None:
+    assert write_database(tmp_path / "a.h5", _db()) == write_database(tmp_path / "b.h5", _db())
+
+
+def test_one_step_is_one_compressed_chunk(written: tuple[Path, CoefficientDatabase, str]) -> None:
+    path, db, _ = written
+    with h5py.File(path, "r") as f:
+        d = f["pce/vx/coef"]
+        assert d.dtype == np.float32 and d.shape == (3, T, NY, NX)
+        assert d.chunks == (3, 1, NY, NX)
+        assert d.compression == "gzip" and d.shuffle and d.fletcher32
+        assert d.id.get_num_chunks() == T
+        offsets = {d.id.get_chunk_info(i).chunk_offset for i in range(T)}
+        assert offsets == {(0, t, 0, 0) for t in range(T)}
+        assert f.attrs["schema_version"] == 1
+    for t in range(T):
+        np.testing.assert_array_equal(read_coefficient_step(path, "vy", t), db.coef["vy"][:, t])
+    with pytest.raises(InputError, match="step"):
+        read_coefficient_step(path, "vy", T)
+
+
+def _flip_byte_in_chunk(path: Path, var: str, step: int) -> None:
+    with h5py.File(path, "r") as f:
+        info = f[f"pce/{var}/coef"].id.get_chunk_info(step)
+    with open(path, "r+b") as fh:
+        fh.seek(info.byte_offset + info.size // 2)
+        b = fh.read(1)
+        fh.seek(-1, os.SEEK_CUR)
+        fh.write(bytes([b[0] ^ 0xFF]))
+
+
+def test_flipped_byte_in_coefficients_is_detected(
+    written: tuple[Path, CoefficientDatabase, str],
+) -> None:
+    path, db, _ = written
+    _flip_byte_in_chunk(path, "vx", 1)
+    for verify in (True, False):
+        with pytest.raises(DatabaseError, match="/pce/vx/coef"):
+            read_database(path, verify=verify)
+    with pytest.raises(DatabaseError, match="step 1"):
+        read_coefficient_step(path, "vx", 1)
+    np.testing.assert_array_equal(read_coefficient_step(path, "vx", 0), db.coef["vx"][:, 0])
+
+
+def test_rewritten_value_is_a_hash_mismatch(
+    written: tuple[Path, CoefficientDatabase, str],
+) -> None:
+    path, _, _ = written
+    with h5py.File(path, "r+") as f:
+        f["pce/vy/coef"][0, 2, 1, 1] += 1.0  # valid HDF5, checksums recomputed
+    with pytest.raises(DatabaseError, match="content hash mismatch"):
+        read_database(path)
+    read_database(path, verify=False)  # structurally fine: only the hash catches it
+
+
+@pytest.mark.parametrize(
+    ("obj", "name", "value"),
+    [
+        ("grid", "dx_m", 10.5),
+        ("params", "stds", np.array([0.015, 8.5])),
+        ("/", "members", 41),
+        ("pce/vx", "holdout_rel_error", 0.0),
+        ("/", "extra", "x"),
+    ],
+)
+def test_tampered_attribute_is_a_hash_mismatch(
+    written: tuple[Path, CoefficientDatabase, str], obj: str, name: str, value: object
+) -> None:
+    path, _, _ = written
+    with h5py.File(path, "r+") as f:
+        f[obj].attrs[name] = value
+    with pytest.raises(DatabaseError, match="content hash mismatch"):
+        read_database(path)
+
+
+def test_wrong_schema_version(written: tuple[Path, CoefficientDatabase, str]) -> None:
+    path, _, _ = written
+    with h5py.File(path, "r+") as f:
+        f.attrs["schema_version"] = 2
+    with pytest.raises(DatabaseError, match="schema version 2; this reader supports 1"):
+        read_database(path)
+    with pytest.raises(DatabaseError, match="schema version"):
+        read_coefficient_step(path, "vx", 0)
+
+
+def test_missing_dataset(written: tuple[Path, CoefficientDatabase, str]) -> None:
+    path, _, _ = written
+    with h5py.File(path, "r+") as f:
+        del f["times_s"]
+    with pytest.raises(DatabaseError, match="missing dataset /times_s"):
+        read_database(path, verify=False)
+    with pytest.raises(DatabaseError):
+        read_database(path)
+
+
+def test_missing_required_variable(written: tuple[Path, CoefficientDatabase, str]) -> None:
+    path, _, _ = written
+    with h5py.File(path, "r+") as f:
+        del f["pce/vy"]
+    with pytest.raises(DatabaseError, match="missing group /pce/vy"):
+        read_database(path, verify=False)
+
+
+def test_not_hdf5_or_missing(tmp_path: Path) -> None:
+    bad = tmp_path / "coef.h5"
+    bad.write_bytes(b"this is not HDF5\n" * 100)
+    with pytest.raises(DatabaseError, match="not an HDF5 file"):
+        read_database(bad)
+    with pytest.raises(DatabaseError, match="no such file"):
+        read_database(tmp_path / "absent.h5")
+    other = tmp_path / "other.h5"
+    with h5py.File(other, "w") as f:
+        f["x"] = 1
+    with pytest.raises(DatabaseError, match="not a coefficient database"):
+        read_database(other)
+
+
+def test_failed_write_keeps_old_file(
+    written: tuple[Path, CoefficientDatabase, str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path, _, digest = written
+    before = path.read_bytes()
+
+    def boom(f: h5py.File, db: CoefficientDatabase) -> None:
+        f.attrs["format"] = "half"
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(dbmod, "_write", boom)
+    with pytest.raises(RuntimeError, match="disk full"):
+        write_database(path, _db())
+    assert path.read_bytes() == before and verify_database(path) == digest
+    assert [p.name for p in os.scandir(path.parent)] == ["coef.h5"]
+
+
+def test_chunks_split_and_assemble(
+    written: tuple[Path, CoefficientDatabase, str], tmp_path: Path
+) -> None:
+    path, db, digest = written
+    raw = path.read_bytes()
+    sha = file_sha256(path)
+    pieces = list(database_bytes_chunks(path, 1000))
+    assert [i for i, _ in pieces] == list(range(len(pieces)))
+    assert len(pieces) == -(-len(raw) // 1000) and all(len(b) == 1000 for _, b in pieces[:-1])
+    shuffled = [*pieces, pieces[2]]  # out of order, one retransmission
+    random.Random(0).shuffle(shuffled)
+    out = tmp_path / "received.h5"
+    assert assemble_chunks(shuffled, sha.upper(), out_path=out) == raw
+    back = read_database(out)
+    assert back.content_sha256 == digest
+    _assert_same(db, back)
+
+
+def test_corrupted_or_missing_chunk_detected(
+    written: tuple[Path, CoefficientDatabase, str],
+) -> None:
+    path, _, _ = written
+    sha = file_sha256(path)
+    pieces = list(database_bytes_chunks(path, 512))
+    i, b = pieces[3]
+    bad = [*pieces[:3], (i, b[:10] + bytes([b[10] ^ 1]) + b[11:]), *pieces[4:]]
+    with pytest.raises(DatabaseError, match="file hash mismatch"):
+        assemble_chunks(bad, sha)
+    with pytest.raises(DatabaseError, match=r"missing chunks \[3\]"):
+        assemble_chunks(pieces[:3] + pieces[4:], sha)
+    with pytest.raises(DatabaseError, match="twice"):
+        assemble_chunks([*pieces, (i, b"x")], sha)
+    with pytest.raises(DatabaseError, match="file hash mismatch"):
+        assemble_chunks(pieces[:-1], sha)  # truncated: the tail is gone
+    with pytest.raises(InputError, match="chunk_size"):
+        list(database_bytes_chunks(path, 0))
+
+
+def test_database_validation() -> None:
+    db = _db()
+    with pytest.raises(InputError, match="missing required variables"):
+        CoefficientDatabase(
+            grid=GRID, times_s=db.times_s, priors=PRIORS, order=1, indices=db.indices,
+            coef={"vx": db.coef["vx"]}, members=40,
+        )  # fmt: skip
+    with pytest.raises(InputError, match=r"coef\['vy'\]: expected shape"):
+        CoefficientDatabase(
+            grid=GRID, times_s=db.times_s, priors=PRIORS, order=1, indices=db.indices,
+            coef={"vx": db.coef["vx"], "vy": db.coef["vy"][:, :2]}, members=40,
+        )  # fmt: skip
+    with pytest.raises(InputError, match="members"):
+        CoefficientDatabase(
+            grid=GRID, times_s=db.times_s, priors=PRIORS, order=1, indices=db.indices,
+            coef=db.coef, members=2,
+        )  # fmt: skip
+    with pytest.raises(InputError, match="dx_m"):
+        GridInfo(ny=2, nx=2, dx_m=0.0, dy_m=1.0, crs="", origin=(0.0, 0.0))
+
+
+def test_from_fitted_expansions(tmp_path: Path) -> None:
+    rng = np.random.default_rng(1)
+    c = rng.normal(size=(2, T, NY, NX))
+    params, xi = sample_priors(PRIORS, 12, seed=0)
+    outputs = {v: s * np.einsum("nk,k...->n...", params, c) for v, s in (("vx", 1.0), ("vy", -2.0))}
+    pces = {v: fit_pce(xi[:8], y[:8], 1, transform=PRIORS) for v, y in outputs.items()}
+    hold = {v: holdout_error(pces[v], xi[8:], y[8:]) for v, y in outputs.items()}
+    db = CoefficientDatabase.from_pces(GRID, [0.0, 60.0, 120.0], pces, members=8, holdout=hold)
+    path = tmp_path / "fit.h5"
+    write_database(path, db)
+    back = read_database(path)
+    v0, lc = back.pce("vy").linear_coefficients()
+    np.testing.assert_allclose(lc, -2.0 * c, rtol=1e-5, atol=1e-5)  # float32 storage
+    np.testing.assert_allclose(v0, 0.0, atol=1e-4)
+    assert back.holdout["vx"].overall < 1e-6
