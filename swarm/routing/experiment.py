@@ -34,6 +34,12 @@ def _stats(v: list[float]) -> dict[str, float]:
     return {"median": float(med), "q1": float(q1), "q3": float(q3)}
 
 
+def _median_ratio(a: list[float], b: list[float]) -> float | None:
+    """Median over seeds of a[i] / b[i] (seeds where b[i] > 0)."""
+    r = [x / y for x, y in zip(a, b, strict=True) if y > 0]
+    return float(np.median(r)) if r else None
+
+
 def run_experiment(
     fmap: Any,
     ks: list[int],
@@ -120,6 +126,13 @@ def run_experiment(
                 "coverage_ratio": cc["median"] / dc["median"] if dc["median"] > 0 else None,
                 "distance_ratio": cd["median"] / dd["median"] if dd["median"] > 0 else None,
                 "all_optimal": bool(all(r["optimal"])),
+                # the same seed's two routes compared, then the median over seeds
+                "coverage_ratio_per_seed_median": _median_ratio(r["cont_cov"], r["disc_cov"]),
+                "distance_ratio_per_seed_median": _median_ratio(r["cont_dist"], r["disc_dist"]),
+                "per_seed": {
+                    name: [float(x) for x in r[name]]
+                    for name in ("cont_cov", "disc_cov", "cont_dist", "disc_dist")
+                },
             }
         )
     out: dict[str, Any] = {
@@ -137,6 +150,12 @@ def run_experiment(
         out["matched_k10_vs_k20"] = {
             "coverage_ratio": c10["coverage_pct"]["median"] / d20["coverage_pct"]["median"],
             "distance_ratio": c10["distance_cells"]["median"] / d20["distance_cells"]["median"],
+            "coverage_ratio_per_seed_median": _median_ratio(
+                per[10]["cont_cov"], per[20]["disc_cov"]
+            ),
+            "distance_ratio_per_seed_median": _median_ratio(
+                per[10]["cont_dist"], per[20]["disc_dist"]
+            ),
         }
     dd_med = np.array([row["discrete"]["distance_cells"]["median"] for row in table])
     dc_med = np.array([row["discrete"]["coverage_pct"]["median"] for row in table])
@@ -178,23 +197,25 @@ def markdown_table(res: dict[str, Any]) -> str:
     lines = [
         f"Map `{Path(res['map']).name}`, {res['n_flooded']} flooded cells, {res['seeds']} seeds; median [IQR].",
         "",
-        "| K | initial % | covered % continuous | covered % discrete | ratio | distance continuous (cells) | distance discrete (cells) | ratio |",
-        "|---|---|---|---|---|---|---|---|",
+        "| K | initial % | covered % continuous | covered % discrete | ratio | per-seed ratio | distance continuous (cells) | distance discrete (cells) | ratio | per-seed ratio |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in res["table"]:
         cr = row["coverage_ratio"]
         lines.append(
             f"| {row['k']} | {row['initial_pct']:.2f} | {f(row['continuous']['coverage_pct'], 2)} | "
-            f"{f(row['discrete']['coverage_pct'], 2)} | {cr:.2f}x | {f(row['continuous']['distance_cells'], 0)} | "
-            f"{f(row['discrete']['distance_cells'], 0)} | {row['distance_ratio']:.2f}x |"
+            f"{f(row['discrete']['coverage_pct'], 2)} | {cr:.2f}x | {row['coverage_ratio_per_seed_median']:.2f}x | "
+            f"{f(row['continuous']['distance_cells'], 0)} | "
+            f"{f(row['discrete']['distance_cells'], 0)} | {row['distance_ratio']:.2f}x | {row['distance_ratio_per_seed_median']:.2f}x |"
             if cr is not None
-            else f"| {row['k']} | - | - | - | - | - | - | - |"
+            else f"| {row['k']} | - | - | - | - | - | - | - | - | - |"
         )
     if "matched_k10_vs_k20" in res:
         m = res["matched_k10_vs_k20"]
         lines += [
             "",
-            f"Matched distance, continuous K=10 vs discrete K=20: {m['coverage_ratio']:.2f}x the coverage at {m['distance_ratio']:.2f}x the distance.",
+            f"Matched distance, continuous K=10 vs discrete K=20: {m['coverage_ratio']:.2f}x the coverage at {m['distance_ratio']:.2f}x the distance "
+            f"(ratio of medians; median of per-seed ratios: {m['coverage_ratio_per_seed_median']:.2f}x at {m['distance_ratio_per_seed_median']:.2f}x).",
         ]
     if "budgeted" in res:
         b = res["budgeted"]
