@@ -143,8 +143,9 @@ def simulate(
                 if theta < 1.0 and 1 < j < nx - 1:
                     q = theta * q + 0.5 * (1.0 - theta) * (qx[i, j - 1] + qx[i, j + 1])
                 num = q - gdt_dx * hf * (er - el)
-                den = 1.0 + gdt * nf * nf * abs(qx[i, j]) / (hf * hf * np.cbrt(hf))
-                qn = num / den
+                # num / (1 + g dt n^2 |q| / hf^(7/3)), with one division
+                h73 = hf * hf * np.cbrt(hf)
+                qn = num * h73 / (h73 + gdt * nf * nf * abs(qx[i, j]))
                 qxn[i, j] = qn
                 if abs(qn) > vmax_new * hf:
                     vmax_new = abs(qn) / hf
@@ -161,8 +162,9 @@ def simulate(
                 if theta < 1.0 and 1 < i < ny - 1:
                     q = theta * q + 0.5 * (1.0 - theta) * (qy[i - 1, j] + qy[i + 1, j])
                 num = q - gdt_dy * hf * (ed - eu)
-                den = 1.0 + gdt * nf * nf * abs(qy[i, j]) / (hf * hf * np.cbrt(hf))
-                qn = num / den
+                # num / (1 + g dt n^2 |q| / hf^(7/3)), with one division
+                h73 = hf * hf * np.cbrt(hf)
+                qn = num * h73 / (h73 + gdt * nf * nf * abs(qy[i, j]))
                 qyn[i, j] = qn
                 if abs(qn) > vmax_new * hf:
                     vmax_new = abs(qn) / hf
