@@ -1,6 +1,6 @@
 """The flood model: terrain, rain, local-inertial shallow water, scenarios."""
 
-from swarm.flood.model import Cloud, FloodResult, FloodSetup, run_flood
+from swarm.flood.model import Cloud, FloodResult, FloodSetup, flood_map, run_flood
 from swarm.flood.scenario import PARAMETERS, PriorSpec, Scenario, bundled_scenarios, load_scenario
 from swarm.flood.terrain import Terrain, canyon, load_dem
 
@@ -14,6 +14,7 @@ __all__ = [
     "Terrain",
     "bundled_scenarios",
     "canyon",
+    "flood_map",
     "load_dem",
     "load_scenario",
     "run_flood",

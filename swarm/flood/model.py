@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,7 +31,7 @@ from numpy.typing import NDArray
 from swarm.errors import InputError
 from swarm.flood import _kernels
 
-__all__ = ["BOUNDARY_CODES", "Cloud", "FloodResult", "FloodSetup", "run_flood"]
+__all__ = ["BOUNDARY_CODES", "Cloud", "FloodResult", "FloodSetup", "flood_map", "run_flood"]
 
 #: Boundary kinds per side.
 BOUNDARY_CODES = {"closed": 0, "outflow": 1}
@@ -264,4 +265,37 @@ def run_flood(setup: FloodSetup) -> FloodResult:
         },
         steps=int(steps),
         wall_s=wall,
+    )
+
+
+def flood_map(
+    result: FloodResult, terrain: Any, step: int = -1, *, water_depth_m: float | None = None
+) -> Any:
+    """The flood at one output step as a :class:`swarm.geodesic.FloodMap`.
+
+    The coverage planner can then route over it. Cells deeper than the
+    result's flood threshold are flooded (f). With ``water_depth_m``, cells
+    deeper than that are watercourse (w) instead: deep, channelled water the
+    planner may treat like permanent water. The map carries the terrain's CRS
+    and transform.
+    """
+    from swarm.geodesic.maps import FloodMap
+
+    if not terrain.crs:
+        raise InputError("terrain has no CRS: a flood map needs georeferencing")
+    depth = result.depth[step]
+    f = result.flooded[step].copy()
+    w = np.zeros_like(f)
+    if water_depth_m is not None:
+        w = depth > water_depth_m
+        f &= ~w
+    return FloodMap(
+        flooded=f,
+        water=w,
+        nodata=np.zeros_like(f),
+        crs=terrain.crs,
+        transform=tuple(float(v) for v in terrain.transform),
+        cell_size_m=(float(terrain.dx), float(terrain.dy)),
+        source=f"flood model, t = {result.times_s[step]:g} s",
+        layout="masks",
     )

@@ -54,6 +54,8 @@ def canyon(
     slope: float = 0.004,
     wall_height_m: float = 40.0,
     floor_width_m: float = 300.0,
+    crs: str = "EPSG:32611",
+    origin: tuple[float, float] = (380000.0, 3800000.0),
 ) -> Terrain:
     """The paper's flood-prone valley: a canyon along x draining west.
 
@@ -72,7 +74,7 @@ def canyon(
     half = 0.5 * floor_width_m
     off = np.maximum(np.abs(y - yc) - half, 0.0) / max(yc - half, 1e-9)
     z = floor_m + slope * x[None, :] + wall_height_m * off[:, None] ** 2
-    return Terrain(z=z, dx=dx, dy=dy, transform=(dx, 0.0, 0.0, 0.0, -dy, length_y_m))
+    return Terrain(z=z, dx=dx, dy=dy, crs=crs, transform=(dx, 0.0, origin[0], 0.0, -dy, origin[1]))
 
 
 def load_dem(

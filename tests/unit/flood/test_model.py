@@ -174,3 +174,23 @@ def test_bad_setups_raise_input_error(change: dict[str, object], message: str) -
     base.update(change)
     with pytest.raises(InputError, match=message):
         run_flood(FloodSetup(**base))  # type: ignore[arg-type]
+
+
+def test_flood_map_feeds_the_coverage_planner() -> None:
+    from swarm.flood import flood_map
+    from swarm.routing import plan_coverage
+
+    ter = canyon(50, 50)
+    r = run_flood(
+        FloodSetup(
+            z=ter.z, dx=ter.dx, dy=ter.dy, manning=0.03, clouds=(Cloud(1000, 750, 300, 290),)
+        )
+    )
+    fm = flood_map(r, ter, water_depth_m=0.1)
+    assert fm.n_flooded == int((r.flooded[-1] & ~(r.depth[-1] > 0.1)).sum()) > 50
+    assert fm.water.sum() == int((r.depth[-1] > 0.1).sum())
+    assert fm.cell_size_m == pytest.approx((40.0, 30.0))
+    lon, lat = fm.to_lonlat(np.array([25.0]), np.array([25.0]))
+    assert -120 < lon[0] < -116 and 33 < lat[0] < 36  # UTM 11N placement
+    plan = plan_coverage(fm, k=5, seed=0)
+    assert plan.continuous.coverage_pct >= plan.discrete.coverage_pct
