@@ -24,26 +24,34 @@ Tools and how each takes the case:
     interpolation of the same array (extrapolated to the outer edges),
     rain by a ``Rate_operator`` that gives each triangle the rate of the cell
     it lies in, Reflective boundaries on closed sides and Transmissive on
-    open ones. Depth at our cell centres with
-    ``Quantity.get_values(interpolation_points=...)``.
+    open ones. Depth per cell (row ``anuga``): the mean of the centroid
+    depths of the cell's 4 triangles, i.e. its water volume / area, as our
+    finite-volume depth; row ``anuga-pt``: ANUGA's point interpolation
+    ``height.get_values(interpolation_points=cell centres)``.
 
-Reported per tool and size: run time (setup excluded, median of ``--repeat``
-runs after one warm-up run when a run takes under 30 s, else one run), peak
-depth over the output times (every 90 s) per cell, and against ours the
-relative L2 difference of the peak depth (over cells where either is above
-1 cm, normalised by the tool's) and the IoU of the flooded areas (peak depth
-above 1 cm).
+Reported per tool and size: run time (setup and output sampling excluded;
+median of ``--repeat`` runs after one warm-up run when a run takes under
+30 s, else one run) and its ratio t_ours / t_tool, peak depth over the output
+times (every 90 s) per cell, water left at the end over rain, and against
+ours the relative L2 difference of the peak depth (over cells where either is
+above 1 cm, normalised by the tool's) and the IoU of the flooded areas (peak
+depth above 1 cm), also without the open-edge cells (``inner``), where the
+tools' outflow conditions differ. Every tool runs on one thread
+(``OMP_NUM_THREADS=1``, set by the script).
 
 Needs ``pip install -r benchmarks/requirements-flood.txt``. Run:
-``OMP_NUM_THREADS=1 python benchmarks/bench_flood.py [--sizes 50 200] [--skip-anuga] [--json]``.
+``python benchmarks/bench_flood.py [--sizes 50 200] [--repeat 3] [--skip-anuga] [--json]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import importlib
 import json
 import os
 import statistics
+import sys
 import time
 import warnings
 from collections.abc import Callable
@@ -212,6 +220,17 @@ def _run_landlab(setup: FloodSetup) -> _Once:
         rainfall_intensity=rain.ravel(),
         steep_slopes=True,
     )
+    # run_one_step(dt) sub-steps with its own adaptive step, calling
+    # calc_time_step once per sub-step: count those calls as the step count
+    steps = 0
+    calc_time_step = of.calc_time_step
+
+    def counted_time_step() -> float:
+        nonlocal steps
+        steps += 1
+        return float(calc_time_step())
+
+    of.calc_time_step = counted_time_step
     h = grid.at_node["surface_water__depth"]
     core = grid.core_nodes
     peak = np.zeros(core.size)
@@ -229,7 +248,7 @@ def _run_landlab(setup: FloodSetup) -> _Once:
         setup_s=t1 - t0,
         peak=peak_ours,
         storage_m3=float(h[core].sum() * setup.dx * setup.dy),
-        extra={"h_init_m": 1e-5},
+        extra={"steps": steps},
     )
 
 
@@ -352,10 +371,15 @@ def _compare(tool: Array, ours: Array, keep: NDArray[np.bool_] | None = None) ->
 def _inner(setup: FloodSetup) -> NDArray[np.bool_]:
     """Cells not on an open edge (where each tool's outflow condition differs)."""
     keep = np.ones(setup.z.shape, dtype=bool)
-    edges = {"west": (slice(None), 0), "east": (slice(None), -1), "north": 0, "south": -1}
-    for side, index in edges.items():
-        if setup.boundary.get(side, "closed") != "closed":
-            keep[index] = False
+    b = setup.boundary
+    if b.get("west", "closed") != "closed":
+        keep[:, 0] = False
+    if b.get("east", "closed") != "closed":
+        keep[:, -1] = False
+    if b.get("north", "closed") != "closed":
+        keep[0, :] = False
+    if b.get("south", "closed") != "closed":
+        keep[-1, :] = False
     return keep
 
 
@@ -389,7 +413,9 @@ def main() -> None:
             skipped[name] = "skipped by flag"
             continue
         try:
-            __import__(name)
+            # ANUGA prints its "no mpi4py" notice on stdout: keep --json clean
+            with contextlib.redirect_stdout(sys.stderr):
+                importlib.import_module(name)
         except ImportError as exc:
             skipped[name] = f"cannot import {name}: {exc}"
             continue
