@@ -99,6 +99,12 @@ def _build_parser() -> argparse.ArgumentParser:
     ens.add_argument("--out", default="db.h5", help="database file (HDF5)")
     ens.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     ens.add_argument("--no-progress", action="store_true")
+    ens.add_argument(
+        "--processes",
+        type=int,
+        default=0,
+        help="run members in N worker processes (default: threads, the model releases the GIL)",
+    )
 
     exp = sub.add_parser("experiment", help="reproduce the papers' experiments")
     exp_sub = exp.add_subparsers(dest="what", required=True, parser_class=_Parser)
@@ -167,15 +173,30 @@ def _ground_ensemble(args: argparse.Namespace) -> dict[str, Any]:
     from swarm.pce.build import build_database
 
     scenario = load_scenario(args.scenario)
-    rep = build_database(
-        scenario,
-        Path(args.out),
-        members=args.members,
-        holdout=args.holdout,
-        order=args.order,
-        seed=args.seed,
-        progress=not (args.no_progress or args.json),
-    )
+    if args.processes < 0:
+        raise InputError(f"--processes must be >= 0, got {args.processes}")
+    executor = None
+    if args.processes:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        executor = ProcessPoolExecutor(
+            args.processes, mp_context=multiprocessing.get_context("spawn")
+        )
+    try:
+        rep = build_database(
+            scenario,
+            Path(args.out),
+            members=args.members,
+            holdout=args.holdout,
+            order=args.order,
+            seed=args.seed,
+            executor=executor,
+            progress=not (args.no_progress or args.json),
+        )
+    finally:
+        if executor is not None:
+            executor.shutdown()
     out = rep.as_json()
     if not args.json:
         err = out["holdout_rel_error"]
