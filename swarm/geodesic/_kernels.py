@@ -28,8 +28,8 @@ Two modes:
     cheap cells that touch at a corner, so on flood maps, where water is often
     a chain of such cells, it over-estimates geodesic costs systematically;
     (3) second-order one-sided differences (as order-2 fast marching) where
-    the cost is uniform over the stencil, iterated on the converged
-    first-order field.
+    the cost is uniform over the stencil, used from the first sweep (only
+    decreases are accepted, so the iteration converges monotonically).
 
 ``metric`` (the anisotropic extension)
     a cost tensor G per cell: a step along the unit vector v costs
@@ -451,7 +451,9 @@ def _sweep(
     the cost is uniform over its stencil and ``_update8`` elsewhere.
 
     ``unl`` holds the cells to visit first. ``stats`` receives (equivalent full
-    sweeps, converged, largest change in the last block sweep, cell updates).
+    sweeps: cells scanned / cells, converged, largest change in the last block
+    sweep, cell updates). The work cap ``max_updates`` is checked after every
+    block sweep.
     """
     ny, nx = u.shape
     ni = ny - 2 * PAD
@@ -588,7 +590,9 @@ def _sweep(
                         change = dec
                     u[i, j] = new
                     # unlock the neighbours that can depend on this cell: those
-                    # above its new value (the 4 axis neighbours; in accurate
+                    # above its new value (in metric mode all of them: its
+                    # stencil is not causal, a cell may depend on a lower
+                    # neighbour) (the 4 axis neighbours; in accurate
                     # mode also the diagonals and the cells two steps along the
                     # axes, for the 8-neighbour and second-order stencils).
                     # Written out by hand: a loop over an offset table (array,
@@ -596,7 +600,11 @@ def _sweep(
                     # slower (measured on the 1024^2 flood map).
                     ia = i - 1
                     jc = j
-                    if not unl[ia, jc] and u[ia, jc] > new and sp[ia, jc] < _INF:
+                    if (
+                        not unl[ia, jc]
+                        and (u[ia, jc] > new or mode == MODE_METRIC)
+                        and sp[ia, jc] < _INF
+                    ):
                         unl[ia, jc] = True
                         if r0 <= ia < r1 and c0 <= jc < c1:
                             bcount[b] += 1
@@ -607,7 +615,11 @@ def _sweep(
                                 nh = _heap_decrease(hk, hb, pos, nh, k, new)
                     ia = i + 1
                     jc = j
-                    if not unl[ia, jc] and u[ia, jc] > new and sp[ia, jc] < _INF:
+                    if (
+                        not unl[ia, jc]
+                        and (u[ia, jc] > new or mode == MODE_METRIC)
+                        and sp[ia, jc] < _INF
+                    ):
                         unl[ia, jc] = True
                         if r0 <= ia < r1 and c0 <= jc < c1:
                             bcount[b] += 1
@@ -618,7 +630,11 @@ def _sweep(
                                 nh = _heap_decrease(hk, hb, pos, nh, k, new)
                     ia = i
                     jc = j - 1
-                    if not unl[ia, jc] and u[ia, jc] > new and sp[ia, jc] < _INF:
+                    if (
+                        not unl[ia, jc]
+                        and (u[ia, jc] > new or mode == MODE_METRIC)
+                        and sp[ia, jc] < _INF
+                    ):
                         unl[ia, jc] = True
                         if r0 <= ia < r1 and c0 <= jc < c1:
                             bcount[b] += 1
@@ -629,7 +645,11 @@ def _sweep(
                                 nh = _heap_decrease(hk, hb, pos, nh, k, new)
                     ia = i
                     jc = j + 1
-                    if not unl[ia, jc] and u[ia, jc] > new and sp[ia, jc] < _INF:
+                    if (
+                        not unl[ia, jc]
+                        and (u[ia, jc] > new or mode == MODE_METRIC)
+                        and sp[ia, jc] < _INF
+                    ):
                         unl[ia, jc] = True
                         if r0 <= ia < r1 and c0 <= jc < c1:
                             bcount[b] += 1
@@ -641,7 +661,11 @@ def _sweep(
                     if mode != MODE_FAST:
                         ia = i - 1
                         jc = j - 1
-                        if not unl[ia, jc] and u[ia, jc] > new and sp[ia, jc] < _INF:
+                        if (
+                            not unl[ia, jc]
+                            and (u[ia, jc] > new or mode == MODE_METRIC)
+                            and sp[ia, jc] < _INF
+                        ):
                             unl[ia, jc] = True
                             if r0 <= ia < r1 and c0 <= jc < c1:
                                 bcount[b] += 1
@@ -652,7 +676,11 @@ def _sweep(
                                     nh = _heap_decrease(hk, hb, pos, nh, k, new)
                         ia = i - 1
                         jc = j + 1
-                        if not unl[ia, jc] and u[ia, jc] > new and sp[ia, jc] < _INF:
+                        if (
+                            not unl[ia, jc]
+                            and (u[ia, jc] > new or mode == MODE_METRIC)
+                            and sp[ia, jc] < _INF
+                        ):
                             unl[ia, jc] = True
                             if r0 <= ia < r1 and c0 <= jc < c1:
                                 bcount[b] += 1
@@ -663,7 +691,11 @@ def _sweep(
                                     nh = _heap_decrease(hk, hb, pos, nh, k, new)
                         ia = i + 1
                         jc = j - 1
-                        if not unl[ia, jc] and u[ia, jc] > new and sp[ia, jc] < _INF:
+                        if (
+                            not unl[ia, jc]
+                            and (u[ia, jc] > new or mode == MODE_METRIC)
+                            and sp[ia, jc] < _INF
+                        ):
                             unl[ia, jc] = True
                             if r0 <= ia < r1 and c0 <= jc < c1:
                                 bcount[b] += 1
@@ -674,7 +706,11 @@ def _sweep(
                                     nh = _heap_decrease(hk, hb, pos, nh, k, new)
                         ia = i + 1
                         jc = j + 1
-                        if not unl[ia, jc] and u[ia, jc] > new and sp[ia, jc] < _INF:
+                        if (
+                            not unl[ia, jc]
+                            and (u[ia, jc] > new or mode == MODE_METRIC)
+                            and sp[ia, jc] < _INF
+                        ):
                             unl[ia, jc] = True
                             if r0 <= ia < r1 and c0 <= jc < c1:
                                 bcount[b] += 1
@@ -685,7 +721,11 @@ def _sweep(
                                     nh = _heap_decrease(hk, hb, pos, nh, k, new)
                         ia = i - 2
                         jc = j
-                        if not unl[ia, jc] and u[ia, jc] > new and sp[ia, jc] < _INF:
+                        if (
+                            not unl[ia, jc]
+                            and (u[ia, jc] > new or mode == MODE_METRIC)
+                            and sp[ia, jc] < _INF
+                        ):
                             unl[ia, jc] = True
                             if r0 <= ia < r1 and c0 <= jc < c1:
                                 bcount[b] += 1
@@ -696,7 +736,11 @@ def _sweep(
                                     nh = _heap_decrease(hk, hb, pos, nh, k, new)
                         ia = i + 2
                         jc = j
-                        if not unl[ia, jc] and u[ia, jc] > new and sp[ia, jc] < _INF:
+                        if (
+                            not unl[ia, jc]
+                            and (u[ia, jc] > new or mode == MODE_METRIC)
+                            and sp[ia, jc] < _INF
+                        ):
                             unl[ia, jc] = True
                             if r0 <= ia < r1 and c0 <= jc < c1:
                                 bcount[b] += 1
@@ -707,7 +751,11 @@ def _sweep(
                                     nh = _heap_decrease(hk, hb, pos, nh, k, new)
                         ia = i
                         jc = j - 2
-                        if not unl[ia, jc] and u[ia, jc] > new and sp[ia, jc] < _INF:
+                        if (
+                            not unl[ia, jc]
+                            and (u[ia, jc] > new or mode == MODE_METRIC)
+                            and sp[ia, jc] < _INF
+                        ):
                             unl[ia, jc] = True
                             if r0 <= ia < r1 and c0 <= jc < c1:
                                 bcount[b] += 1
@@ -718,7 +766,11 @@ def _sweep(
                                     nh = _heap_decrease(hk, hb, pos, nh, k, new)
                         ia = i
                         jc = j + 2
-                        if not unl[ia, jc] and u[ia, jc] > new and sp[ia, jc] < _INF:
+                        if (
+                            not unl[ia, jc]
+                            and (u[ia, jc] > new or mode == MODE_METRIC)
+                            and sp[ia, jc] < _INF
+                        ):
                             unl[ia, jc] = True
                             if r0 <= ia < r1 and c0 <= jc < c1:
                                 bcount[b] += 1
@@ -728,10 +780,12 @@ def _sweep(
                                 if pos[k] < 0 or new < hk[pos[k]]:
                                     nh = _heap_decrease(hk, hb, pos, nh, k, new)
             last_change = change
-        if updates > max_updates:
-            converged = 0
+            if updates > max_updates and (bcount[b] > 0 or nh > 0):
+                converged = 0
+                break
+        if converged == 0:
             break
-    stats[0] += scanned / (4.0 * ni * nj)
+    stats[0] += scanned / (ni * nj)  # equivalent full-grid sweeps
     stats[1] = converged
     stats[2] = last_change
     stats[3] += updates
@@ -757,7 +811,8 @@ def _init_source(
     Cells within ``radius`` metres get ``u = s0 * distance`` and are fixed,
     the radius shrunk so that the disc keeps one cell diagonal clear of any
     cell with another cost than the source cell's ``s0`` (at least the cells
-    within one cell diagonal are set). Their neighbours are unlocked. With a
+    within one cell diagonal, and only cells of the cost ``s0``). Their
+    neighbours are unlocked. With a
     ``metric`` (cost tensor ``gp``) the values are ``sqrt(d^T G0 d)``, G0 the
     source cell's tensor (call with radius 0: one cell diagonal).
     """
@@ -786,7 +841,11 @@ def _init_source(
             dx = (j - PAD) * hx - x0
             dy = (i - PAD) * hy - y0
             d2 = dx * dx + dy * dy
-            if (d2 <= rad * rad or (i == ic and j == jc)) and sp[i, j] < _INF:
+            # fix only cells of the source's own cost (the exact solution holds
+            # there); a neighbour of another cost is left to the sweeps
+            if (i == ic and j == jc) or (d2 <= rad * rad and sp[i, j] == s0):
+                if sp[i, j] == _INF:
+                    continue
                 if metric:
                     g = gp[ic, jc]
                     u[i, j] = np.sqrt(g[0] * dx * dx + 2.0 * g[1] * dx * dy + g[2] * dy * dy)

@@ -210,7 +210,7 @@ def solve_eikonal(
     for k, (r, c) in enumerate(src):
         if not (0.0 <= r <= ny - 1 and 0.0 <= c <= nx - 1):
             raise InputError(f"source {k} at (row {r:g}, col {c:g}) is outside the {ny}x{nx} grid")
-        if not np.isfinite(s[round(r), round(c)]):
+        if not np.isfinite(s[int(np.floor(r + 0.5)), int(np.floor(c + 0.5))]):
             raise InputError(f"source {k} at (row {r:g}, col {c:g}) is on a forbidden cell")
     accurate = mode == "accurate"
     kmode = {"fast": _kernels.MODE_FAST, "accurate": _kernels.MODE_ACCURATE}.get(

@@ -116,7 +116,7 @@ def geodesic_path(
     rs, cs = (float(v) for v in np.asarray(source, dtype=np.float64))
     if not (0.0 <= r0 <= ny - 1 and 0.0 <= c0 <= nx - 1):
         raise InputError(f"path start (row {r0:g}, col {c0:g}) is outside the {ny}x{nx} grid")
-    if not np.isfinite(uu[round(r0), round(c0)]):
+    if not np.isfinite(uu[int(np.floor(r0 + 0.5)), int(np.floor(c0 + 0.5))]):
         raise InputError(f"path start (row {r0:g}, col {c0:g}) is not reachable from the source")
     hx, hy = float(spacing[0]), float(spacing[1])
     walk_cost = np.ones_like(uu) if cost is None else np.ascontiguousarray(cost, dtype=np.float64)
