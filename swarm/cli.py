@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -29,9 +31,12 @@ def _pair(text: str, what: str, kind: type) -> tuple[Any, Any]:
     if len(parts) != 2:
         raise InputError(f"{what} must be two comma-separated numbers, got {text!r}")
     try:
-        return kind(parts[0]), kind(parts[1])
+        a, b = kind(parts[0]), kind(parts[1])
     except ValueError:
         raise InputError(f"{what} must be two comma-separated numbers, got {text!r}") from None
+    if not (math.isfinite(a) and math.isfinite(b)):
+        raise InputError(f"{what} must be two finite numbers, got {text!r}")
+    return a, b
 
 
 def _map_args(p: argparse.ArgumentParser) -> None:
@@ -115,7 +120,7 @@ def _build_parser() -> argparse.ArgumentParser:
     ecov.add_argument(
         "--budget", action="store_true", help="also run budgeted coverage at the K=10 distance"
     )
-    ecov.add_argument("--out", default=None, help="folder for table.md, results.json and a PNG")
+    ecov.add_argument("--out", default=None, help="folder for table.md and results.json")
     ecov.add_argument("--no-progress", action="store_true")
     return parser
 
@@ -159,6 +164,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SwarmError as exc:
         print(f"swarm: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:
+        # a file-system problem (permissions, a file where a folder should be)
+        where = f" ({exc.filename})" if exc.filename else ""
+        print(f"swarm: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("swarm: interrupted", file=sys.stderr)
         return 130
@@ -168,10 +178,38 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
+def check_out_dir(path: str | Path, what: str = "--out") -> Path:
+    """Fail before any work when ``path`` cannot become an output folder."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise InputError(f"{what} {p} exists and is not a folder")
+    parent = next((q for q in [p, *p.parents] if q.exists()), Path("."))
+    if not parent.is_dir() or not os.access(parent, os.W_OK):
+        raise InputError(f"{what} {p}: cannot create it under {parent} (not a writable folder)")
+    return p
+
+
+def check_out_file(path: str | Path, what: str = "--out") -> Path:
+    """Fail before any work when ``path`` cannot be written as a file."""
+    p = Path(path)
+    if p.is_dir():
+        raise InputError(f"{what} {p} is a folder; give a file name such as {p / 'db.h5'}")
+    if not p.parent.is_dir():
+        raise InputError(f"{what} {p}: folder {p.parent} does not exist")
+    if not os.access(p.parent, os.W_OK):
+        raise InputError(f"{what} {p}: folder {p.parent} is not writable")
+    return p
+
+
+def _fmt(v: Any) -> str:
+    return "n/a" if v is None else f"{v:.3f}"
+
+
 def _ground_ensemble(args: argparse.Namespace) -> dict[str, Any]:
     from swarm.flood.scenario import load_scenario
     from swarm.pce.build import build_database
 
+    check_out_file(args.out)
     scenario = load_scenario(args.scenario)
     if args.processes < 0:
         raise InputError(f"--processes must be >= 0, got {args.processes}")
@@ -208,8 +246,8 @@ def _ground_ensemble(args: argparse.Namespace) -> dict[str, Any]:
         if err:
             print(
                 "hold-out relative error: velocity "
-                f"{err['velocity']:.3f} (always-wet {out['holdout_always_wet']['velocity']:.3f}, "
-                f"wet/dry edge {out['holdout_wet_dry_edge']['velocity']:.3f}), depth {err['depth']:.3f}"
+                f"{_fmt(err['velocity'])} (always-wet {_fmt(out['holdout_always_wet']['velocity'])}, "
+                f"wet/dry edge {_fmt(out['holdout_wet_dry_edge']['velocity'])}), depth {_fmt(err['depth'])}"
             )
         print(f"wrote {rep.path} (content sha256 {rep.content_sha256[:16]}...)")
     return out

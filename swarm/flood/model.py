@@ -128,7 +128,15 @@ class FloodSetup:
             raise InputError(f"grid must be at least 3x3 cells, got {z.shape}")
         if not np.isfinite(z).all():
             raise InputError("terrain has no-data holes (NaN/inf elevations); fill them first")
-        for name in ("dx", "dy", "duration_s", "output_dt_s", "cfl", "dt_max_s"):
+        for name in (
+            "dx",
+            "dy",
+            "duration_s",
+            "output_dt_s",
+            "cfl",
+            "dt_max_s",
+            "flood_threshold_m",
+        ):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise InputError(f"{name} must be > 0, got {v}")

@@ -192,15 +192,20 @@ def plan_budgeted(
     t0 = time.perf_counter()
     fmap = plan.fmap
     have = {(int(r), int(c)) for r, c in plan.points}
-    extra_n = min(n_candidates, max(fmap.n_flooded - len(have) + 1, 0))
+    n_free = int(np.count_nonzero(fmap.flooded)) - sum(1 for r, c in have if fmap.flooded[r, c])
+    extra_n = min(n_candidates, max(n_free, 0))
     extra = (
         sample_checkpoints(fmap, extra_n, seed=seed + 7919, exclude=list(have))
         if extra_n > 0
         else np.zeros((0, 2), dtype=np.int64)
     )
+    # candidates the depot cannot reach (walled in by forbidden ground) are dropped
+    extra = extra[np.isfinite(plan.fields[0][extra[:, 0], extra[:, 1]])] if len(extra) else extra
     points = np.vstack([plan.points, extra]).astype(np.int64)
     if len(extra):
-        res = solve_eikonal(plan.cost, extra.astype(np.float64), spacing=plan.spacing)
+        res = solve_eikonal(
+            plan.cost, extra.astype(np.float64), spacing=plan.spacing, mode=plan.mode
+        )
         u = np.concatenate([plan.fields, res.u])
     else:
         u = plan.fields

@@ -60,7 +60,7 @@ def _table(rows: Sequence[Sequence[str]]) -> str:
 
 def run_plan(args: argparse.Namespace) -> dict[str, Any]:
     """Run the command; returns the JSON summary."""
-    from swarm.cli import class_costs_arg, load_map_arg
+    from swarm.cli import check_out_dir, class_costs_arg, load_map_arg
     from swarm.routing.coverage import plan_coverage
     from swarm.routing.outputs import write_artifacts
 
@@ -75,6 +75,7 @@ def run_plan(args: argparse.Namespace) -> dict[str, Any]:
         raise InputError(f"--uavs must be >= 1, got {args.uavs}")
     if not np.isfinite(args.altitude) or args.altitude <= 0:
         raise InputError(f"--altitude must be > 0 m, got {args.altitude}")
+    check_out_dir(args.out)
     costs = class_costs_arg(args)
     fmap = load_map_arg(args.map, args.layout)
     start = _start_cell(args, fmap)
@@ -136,6 +137,8 @@ def run_plan(args: argparse.Namespace) -> dict[str, Any]:
         result["uavs"] = fl.summary()
         polys = []
         for i, route in enumerate(fl.polylines):
+            if len(fl.tours[i]) < 2:
+                continue  # an idle UAV (more UAVs than checkpoints): no route
             tracks[f"uav{i + 1}"] = route
             missions[f"uav{i + 1}"] = route
             polys.append(route)

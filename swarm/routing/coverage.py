@@ -129,6 +129,7 @@ class CoveragePlan:
     fields: NDArray[np.float64] = field(repr=False)
     geodesic_matrix: NDArray[np.float64] = field(repr=False)
     spacing: tuple[float, float] = (1.0, 1.0)
+    mode: Mode = "accurate"
 
 
 def sample_checkpoints(
@@ -289,6 +290,7 @@ def plan_coverage(
         tsp_time_limit_s=tsp_time_limit_s,
         eikonal_s=eik_s,
         eikonal_rounds=res.rounds,
+        mode=mode,
     )
 
 
@@ -305,6 +307,7 @@ def plan_from_fields(
     tsp_time_limit_s: float | None = None,
     eikonal_s: float = 0.0,
     eikonal_rounds: NDArray[np.float64] | None = None,
+    mode: Mode = "accurate",
 ) -> CoveragePlan:
     """Both routes from precomputed cost fields (``fields[i]`` from ``points[i]``).
 
@@ -347,4 +350,5 @@ def plan_from_fields(
         fields=fields,
         geodesic_matrix=dsym,
         spacing=spacing,
+        mode=mode,
     )

@@ -47,7 +47,7 @@ def run_experiment(
     *,
     costs: Any = None,
     footprint: int = 1,
-    mode: str = "accurate",
+    mode: Any = "accurate",
     budget: bool = False,
     progress: bool = True,
 ) -> dict[str, Any]:
@@ -80,7 +80,7 @@ def run_experiment(
     for seed in range(seeds):
         cps = sample_checkpoints(fmap, kmax, seed=seed, exclude=[start])
         pts = np.vstack([[start], cps]).astype(np.int64)
-        u = solve_eikonal(cost, pts.astype(np.float64), spacing=spacing, mode=mode).u  # type: ignore[arg-type]
+        u = solve_eikonal(cost, pts.astype(np.float64), spacing=spacing, mode=mode).u
         for k in ks:
             plan = plan_from_fields(
                 fmap, cost, pts[: k + 1], u[: k + 1], spacing, footprint=footprint, seed=seed
@@ -92,7 +92,9 @@ def run_experiment(
             r["disc_dist"].append(plan.discrete.distance_cells)
             r["optimal"].append(float(plan.continuous.tsp.optimal and plan.discrete.tsp.optimal))
             if budget and k == 10:
-                full = plan_from_fields(fmap, cost, pts, u, spacing, footprint=footprint, seed=seed)
+                full = plan_from_fields(
+                    fmap, cost, pts, u, spacing, footprint=footprint, seed=seed, mode=mode
+                )
                 b = plan_budgeted(
                     full,
                     budget_m=plan.continuous.distance_m,
@@ -229,10 +231,14 @@ def markdown_table(res: dict[str, Any]) -> str:
 
 def run_cli(args: argparse.Namespace) -> dict[str, Any]:
     """``swarm experiment coverage``."""
-    from swarm.cli import class_costs_arg, load_map_arg
+    from swarm.cli import check_out_dir, class_costs_arg, load_map_arg
 
     if args.footprint < 1:
         raise InputError(f"--footprint must be >= 1 cell, got {args.footprint}")
+    if args.out:
+        check_out_dir(args.out)
+    if args.budget and 10 not in args.k:
+        raise InputError("--budget compares against the K = 10 route: include 10 in --k")
     costs = class_costs_arg(args)
     fmap = load_map_arg(args.map, args.layout)
     if max(args.k) > fmap.n_flooded:

@@ -43,6 +43,7 @@ class FleetPlan:
             "distance_m": [round(d, 1) for d in self.distances_m],
             "coverage_pct": [round(c, 4) for c in self.coverage_pct],
             "union_coverage_pct": round(self.union_coverage_pct, 4),
+            "idle_uavs": [i + 1 for i, tr in enumerate(self.tours) if len(tr) < 2],
             "makespan_m": round(self.makespan_m, 1),
             "total_m": round(self.total_m, 1),
             "makespan_cost": round(self.makespan_cost, 3),

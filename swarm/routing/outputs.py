@@ -90,6 +90,22 @@ def _mission_files(
     return [f"{stem}.plan", f"{stem}.waypoints"]
 
 
+def _artifact_names(out_dir: Path) -> list[Path]:
+    """Files in ``out_dir`` with the names this module writes."""
+    fixed = {"route.geojson", "routes.png", "metrics.json"}
+    out = []
+    for p in out_dir.iterdir():
+        if not p.is_file():
+            continue
+        stem, suffix = p.stem, p.suffix
+        if p.name in fixed or (
+            suffix in (".plan", ".waypoints")
+            and (stem in ("route", "budgeted") or (stem.startswith("uav") and stem[3:].isdigit()))
+        ):
+            out.append(p)
+    return out
+
+
 def write_artifacts(
     out_dir: Path,
     fmap: FloodMap,
@@ -126,6 +142,11 @@ def write_artifacts(
         (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
         files.append("metrics.json")
         out_dir.mkdir(parents=True, exist_ok=True)
+        # artifacts of an earlier run that this one does not write (e.g. its
+        # uavN files) would sit next to a metrics.json that does not know them
+        for old in _artifact_names(out_dir):
+            if old.name not in files:
+                old.unlink()
         for name in files:
             shutil.move(str(tmp / name), str(out_dir / name))
         return files

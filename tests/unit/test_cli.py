@@ -220,7 +220,7 @@ def test_experiment_command_on_a_small_map(maps: dict[str, Path], tmp_path: Path
     out = tmp_path / "exp"
     proc = _swarm(
         "experiment", "coverage", "--map", maps["good"], "--k", "2", "4", "--seeds", "3",
-        "--budget", "--json", "--out", out, timeout=120.0,
+        "--json", "--out", out, timeout=120.0,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     res = json.loads(proc.stdout)
@@ -241,7 +241,10 @@ def test_experiment_command_on_a_small_map(maps: dict[str, Path], tmp_path: Path
         rows[4]["discrete"]["distance_cells"]["median"]
         >= rows[2]["discrete"]["distance_cells"]["median"]
     )
-    assert "budgeted" not in res  # no K = 10 in this run: nothing to budget against
+    assert "budgeted" not in res
+    # --budget compares against the K = 10 route: without K = 10 it is refused
+    bad = _swarm("experiment", "coverage", "--map", maps["good"], "--k", "2", "--budget")
+    assert bad.returncode == 2 and "include 10 in --k" in bad.stderr
     table = (out / "table.md").read_text()
     assert table.count("\n| ") >= 3 and "| 4 |" in table
     assert json.loads((out / "results.json").read_text())["table"] == res["table"]
