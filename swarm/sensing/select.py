@@ -1,0 +1,305 @@
+"""Joint choice of where each UAV drops its next drifters (receding horizon).
+
+Each of j UAVs drops one drifter per step for h steps; the drop at step s
+must lie in the UAV's reachable set from its drop at step s - 1 (or from its
+current cell), off no-fly cells, and at least ``min_separation_m`` from the
+other UAVs' drops of the same step (never the same cell). Every drop adds
+two rows (c_x, c_y) of the linear PCE model; the plan minimises a design
+criterion of all rows, past measurements included (their information is
+``prior_info``).
+
+Methods:
+
+``exhaustive``
+    Every joint plan, for small problems (and tests): exact.
+``greedy``
+    Step by step and UAV by UAV, the drop that lowers the criterion most;
+    then exchange rounds: each drop in turn is re-chosen with all others
+    fixed (keeping its step's reachability from the previous drop and to the
+    next one) until no single change helps. Not certified; the
+    convex-relaxation bound of the issue is future work.
+
+Criteria are those of :mod:`swarm.sensing.design`, evaluated in the
+information form: F = prior_info + sum over drops of R^T R / sigma_e^2 (R the
+drop's 2 x k rows), and for the paper's criterion G = sum R^T R with
+g = sum R^T (2 delta, 2 delta).
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from swarm.errors import InfeasibleError, InputError
+from swarm.sensing.reachable import reachable_cells
+
+__all__ = ["DropPlan", "RowsFn", "plan_drops"]
+
+#: rows(step, cells (n, 2)) -> (n, 2, k) PCE rows (c_x, c_y) in normalised parameters.
+RowsFn = Callable[[int, NDArray[np.int64]], NDArray[np.float64]]
+
+
+@dataclass(frozen=True)
+class DropPlan:
+    """The chosen drops.
+
+    Attributes
+    ----------
+    cells : ndarray (j, h, 2)
+        (row, col) of UAV u's drop at planning step s.
+    value : float
+        The criterion of the plan (with the past information).
+    method : str
+    evaluations : int
+        Criterion evaluations (work measure).
+    """
+
+    cells: NDArray[np.int64]
+    value: float
+    method: str
+    evaluations: int
+
+
+class _Scorer:
+    """Criterion values of the accumulated information plus candidate drops."""
+
+    def __init__(
+        self, criterion: str, k: int, prior_info: NDArray[np.float64], sigma_e: float, delta: float
+    ):
+        if criterion not in ("a_opt", "d_opt", "e_opt", "paper"):
+            raise InputError(f"criterion {criterion!r} is not supported by the planner")
+        self.criterion = criterion
+        self.k = k
+        self.f0 = prior_info
+        self.w = 1.0 / (sigma_e * sigma_e)
+        self.two_delta = 2.0 * delta
+        self.evaluations = 0
+
+    def stats(self, rows: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Per candidate (n, 2, k): its R^T R and R^T (2 delta 1)."""
+        rtr = np.einsum("nri,nrj->nij", rows, rows)
+        rtg = self.two_delta * rows.sum(axis=1)
+        return rtr, rtg
+
+    def value(self, g: NDArray[np.float64], gv: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Criterion for stacked (n, k, k) sums of R^T R and (n, k) of R^T 2delta."""
+        self.evaluations += g.shape[0]
+        if self.criterion == "paper":
+            out = np.full(g.shape[0], np.inf)
+            ok = np.linalg.cond(g) < 1e12
+            if ok.any():
+                sol = np.linalg.solve(g[ok], gv[ok][..., None])[..., 0]
+                out[ok] = np.linalg.norm(sol, axis=1)
+            return out
+        f = self.f0[None] + self.w * g
+        if self.criterion == "a_opt":
+            return np.trace(np.linalg.inv(f), axis1=1, axis2=2)
+        if self.criterion == "d_opt":
+            sign, logdet = np.linalg.slogdet(f)
+            return np.where(sign > 0, -logdet, np.inf)
+        lam = np.linalg.eigvalsh(f)[:, 0]
+        return np.where(lam > 0, 1.0 / np.maximum(lam, 1e-300), np.inf)
+
+
+def _separated(
+    cell: NDArray[np.int64], others: list[NDArray[np.int64]], sep_cells: tuple[float, float, float]
+) -> bool:
+    hx, hy, sep = sep_cells
+    for o in others:
+        d2 = ((cell[0] - o[0]) * hy) ** 2 + ((cell[1] - o[1]) * hx) ** 2
+        if (cell[0] == o[0] and cell[1] == o[1]) or d2 < sep * sep:
+            return False
+    return True
+
+
+def plan_drops(
+    rows: RowsFn,
+    starts: NDArray[np.int64],
+    *,
+    horizon: int,
+    first_step: int,
+    radius_m: float,
+    spacing: tuple[float, float],
+    shape: tuple[int, int],
+    k: int,
+    prior_info: NDArray[np.float64] | None = None,
+    sigma_e: float = 0.05,
+    delta: float | None = None,
+    criterion: str = "a_opt",
+    min_separation_m: float = 0.0,
+    no_fly: NDArray[np.bool_] | None = None,
+    method: str = "greedy",
+    exchange_rounds: int = 5,
+) -> DropPlan:
+    """Plan ``horizon`` drops for every UAV (see the module docstring).
+
+    Parameters
+    ----------
+    rows : callable
+        ``rows(step, cells) -> (n, 2, k)``; ``step`` is the database step index
+        (``first_step + s``).
+    starts : (j, 2)
+        The UAVs' current cells.
+    prior_info : (k, k), optional
+        Information of the prior and of every past measurement; the identity
+        (the normalised prior alone) by default.
+    sigma_e, delta : float
+        Measurement error standard deviation and bound (m/s); delta defaults
+        to sqrt(3) sigma_e.
+    """
+    st = np.atleast_2d(np.asarray(starts, dtype=np.int64))
+    j = st.shape[0]
+    if horizon < 1 or j < 1:
+        raise InputError(f"need at least one UAV and one step, got {j} UAVs, horizon {horizon}")
+    if not sigma_e > 0:
+        raise InputError(f"sigma_e must be > 0, got {sigma_e}")
+    f0 = np.eye(k) if prior_info is None else np.asarray(prior_info, dtype=np.float64)
+    scorer = _Scorer(criterion, k, f0, sigma_e, np.sqrt(3.0) * sigma_e if delta is None else delta)
+    sep = (float(spacing[0]), float(spacing[1]), float(min_separation_m))
+    hx, hy = float(spacing[0]), float(spacing[1])
+
+    def reach(cell: NDArray[np.int64]) -> NDArray[np.int64]:
+        return reachable_cells(
+            (int(cell[0]), int(cell[1])), radius_m, spacing, shape, no_fly=no_fly
+        )
+
+    def within(a: NDArray[np.int64], b: NDArray[np.int64]) -> bool:
+        return ((a[0] - b[0]) * hy) ** 2 + ((a[1] - b[1]) * hx) ** 2 <= radius_m * radius_m * (
+            1 + 1e-12
+        )
+
+    plan = np.zeros((j, horizon, 2), dtype=np.int64)
+    g = np.zeros((k, k))
+    gv = np.zeros(k)
+    row_cache: dict[tuple[int, int, int], tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
+
+    def cand_stats(
+        step: int, cells: NDArray[np.int64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        r = np.asarray(rows(first_step + step, cells), dtype=np.float64)
+        if r.shape != (len(cells), 2, k) or not np.isfinite(r).all():
+            raise InputError(f"rows() must return finite (n, 2, {k}) arrays, got {r.shape}")
+        rtr, rtg = scorer.stats(r)
+        for c, a, b in zip(cells, rtr, rtg, strict=True):
+            row_cache[(step, int(c[0]), int(c[1]))] = (a, b)
+        return rtr, rtg
+
+    if method == "exhaustive":
+        return _exhaustive(st, horizon, reach, cand_stats, scorer, sep)
+    if method != "greedy":
+        raise InputError(f"method must be 'greedy' or 'exhaustive', got {method!r}")
+    # greedy construction
+    for s in range(horizon):
+        for u in range(j):
+            prev = st[u] if s == 0 else plan[u, s - 1]
+            cells = reach(prev)
+            others = [plan[v, s] for v in range(u)]
+            keep = np.array([_separated(c, others, sep) for c in cells], dtype=bool)
+            cells = cells[keep]
+            if len(cells) == 0:
+                raise InfeasibleError(f"UAV {u} has no allowed drop at step {s} (separation)")
+            rtr, rtg = cand_stats(s, cells)
+            vals = scorer.value(g[None] + rtr, gv[None] + rtg)
+            best = int(np.argmin(vals))
+            plan[u, s] = cells[best]
+            g = g + rtr[best]
+            gv = gv + rtg[best]
+    value = float(scorer.value(g[None], gv[None])[0])
+    # exchange rounds
+    for _ in range(exchange_rounds):
+        improved = False
+        for s in range(horizon):
+            for u in range(j):
+                a, b = row_cache[(s, int(plan[u, s, 0]), int(plan[u, s, 1]))]
+                g_rest, gv_rest = g - a, gv - b
+                prev = st[u] if s == 0 else plan[u, s - 1]
+                cells = reach(prev)
+                ok = np.ones(len(cells), dtype=bool)
+                if s + 1 < horizon:
+                    ok &= np.array([within(c, plan[u, s + 1]) for c in cells], dtype=bool)
+                others = [plan[v, s] for v in range(j) if v != u]
+                ok &= np.array([_separated(c, others, sep) for c in cells], dtype=bool)
+                cells = cells[ok]
+                rtr, rtg = cand_stats(s, cells)
+                vals = scorer.value(g_rest[None] + rtr, gv_rest[None] + rtg)
+                best = int(np.argmin(vals))
+                if vals[best] < value * (1.0 - 1e-12):
+                    plan[u, s] = cells[best]
+                    g = g_rest + rtr[best]
+                    gv = gv_rest + rtg[best]
+                    value = float(vals[best])
+                    improved = True
+        if not improved:
+            break
+    return DropPlan(cells=plan, value=value, method="greedy", evaluations=scorer.evaluations)
+
+
+def _exhaustive(
+    st: NDArray[np.int64],
+    horizon: int,
+    reach: Callable[[NDArray[np.int64]], NDArray[np.int64]],
+    cand_stats: Callable[[int, NDArray[np.int64]], tuple[NDArray[np.float64], NDArray[np.float64]]],
+    scorer: _Scorer,
+    sep: tuple[float, float, float],
+) -> DropPlan:
+    """Every joint plan (small problems only)."""
+    j = st.shape[0]
+    k = scorer.k
+    # every single-UAV path of `horizon` drops
+    paths: list[list[tuple[tuple[int, int], ...]]] = []
+    for u in range(j):
+        seqs: list[tuple[tuple[int, int], ...]] = [()]
+        for s in range(horizon):
+            nxt = []
+            for seq in seqs:
+                prev = st[u] if s == 0 else np.array(seq[-1])
+                for c in reach(prev):
+                    nxt.append((*seq, (int(c[0]), int(c[1]))))
+            seqs = nxt
+        paths.append(seqs)
+    stats: dict[tuple[int, int, int], tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
+    for s in range(horizon):
+        cells = np.array(sorted({p[s] for ps in paths for p in ps}), dtype=np.int64)
+        rtr, rtg = cand_stats(s, cells)
+        for c, a, b in zip(cells, rtr, rtg, strict=True):
+            stats[(s, int(c[0]), int(c[1]))] = (a, b)
+    best_val = np.inf
+    best: tuple[tuple[tuple[int, int], ...], ...] | None = None
+    n_total = int(np.prod([len(p) for p in paths], dtype=np.float64))
+    if n_total > 2_000_000:
+        raise InputError(
+            f"exhaustive search over {n_total} joint plans is too large; use method='greedy'"
+        )
+    for combo in itertools.product(*paths):
+        ok = True
+        for s in range(horizon):
+            cs = [np.array(p[s]) for p in combo]
+            for a in range(j):
+                if not _separated(cs[a], cs[:a], sep):
+                    ok = False
+                    break
+            if not ok:
+                break
+        if not ok:
+            continue
+        g = np.zeros((k, k))
+        gv = np.zeros(k)
+        for p in combo:
+            for s in range(horizon):
+                a2, b2 = stats[(s, *p[s])]
+                g = g + a2
+                gv = gv + b2
+        v = float(scorer.value(g[None], gv[None])[0])
+        if v < best_val:
+            best_val = v
+            best = combo
+    if best is None:
+        raise InfeasibleError("no joint plan satisfies the separation")
+    cells_out = np.array([[list(c) for c in p] for p in best], dtype=np.int64)
+    return DropPlan(
+        cells=cells_out, value=best_val, method="exhaustive", evaluations=scorer.evaluations
+    )
