@@ -37,7 +37,7 @@ from numpy.typing import NDArray
 from swarm.errors import InfeasibleError, InputError
 from swarm.sensing.reachable import reachable_cells
 
-__all__ = ["DropPlan", "RowsFn", "plan_drops"]
+__all__ = ["DropPlan", "RowsFn", "plan_drops", "plan_two_step_exact"]
 
 #: rows(step, cells (n, 2)) -> (n, 2, k) PCE rows (c_x, c_y) in normalised parameters.
 RowsFn = Callable[[int, NDArray[np.int64]], NDArray[np.float64]]
@@ -303,3 +303,105 @@ def _exhaustive(
     return DropPlan(
         cells=cells_out, value=best_val, method="exhaustive", evaluations=scorer.evaluations
     )
+
+
+def plan_two_step_exact(
+    rows: RowsFn,
+    starts: NDArray[np.int64],
+    *,
+    first_step: int,
+    radius_m: float,
+    spacing: tuple[float, float],
+    shape: tuple[int, int],
+    k: int,
+    prior_info: NDArray[np.float64] | None = None,
+    sigma_e: float = 0.05,
+    min_separation_m: float = 0.0,
+    no_fly: NDArray[np.bool_] | None = None,
+) -> DropPlan:
+    """Proven A-optimal plan for 2 UAVs x 2 steps, by branch and bound.
+
+    The incumbent is the greedy plan. A node fixes some drops with information
+    F; each UAV's remaining drop comes from a known candidate set whose
+    information is at most beta_u I (beta_u the largest eigenvalue of R^T R /
+    sigma_e^2 over the set), so trace((F + sum beta_u I)^-1) is a lower bound
+    of every completion; nodes whose bound reaches the incumbent are pruned.
+    Step-1 pairs are explored best bound first; the last drop of each branch
+    is evaluated for all candidates at once.
+
+    Exact, but the eigenvalue bound is loose. With the paper's reachable sets
+    (about 235 cells per drop on the 50x50 canyon, with the first-order canyon
+    database) it did not finish within 10 minutes. It is fine for small
+    sets; a tighter bound is needed to meet the 0.5 s target.
+    """
+    st = np.atleast_2d(np.asarray(starts, dtype=np.int64))
+    if st.shape[0] != 2:
+        raise InputError(f"the exact planner is for 2 UAVs, got {st.shape[0]}")
+    common = dict(
+        first_step=first_step, radius_m=radius_m, spacing=spacing, shape=shape, k=k,
+        prior_info=prior_info, sigma_e=sigma_e, min_separation_m=min_separation_m, no_fly=no_fly,
+    )  # fmt: skip
+    inc = plan_drops(rows, st, horizon=2, method="greedy", **common)  # type: ignore[arg-type]
+    best_val, best_cells = inc.value, inc.cells.copy()
+    f0 = np.eye(k) if prior_info is None else np.asarray(prior_info, dtype=np.float64)
+    w = 1.0 / (sigma_e * sigma_e)
+    hx, hy = float(spacing[0]), float(spacing[1])
+    sep2 = float(min_separation_m) ** 2
+    evals = inc.evaluations
+
+    def reach(c: NDArray[np.int64]) -> NDArray[np.int64]:
+        return reachable_cells((int(c[0]), int(c[1])), radius_m, spacing, shape, no_fly=no_fly)
+
+    def info(step: int, cells: NDArray[np.int64]) -> NDArray[np.float64]:
+        r = np.asarray(rows(first_step + step, cells), dtype=np.float64)
+        return w * np.einsum("nri,nrj->nij", r, r)
+
+    def apart(a: NDArray[np.int64], b: NDArray[np.int64]) -> NDArray[np.bool_]:
+        """Rows of a (n, 2) far enough from the cell b."""
+        d2 = ((a[:, 0] - b[0]) * hy) ** 2 + ((a[:, 1] - b[1]) * hx) ** 2
+        return (d2 >= sep2) & ~((a[:, 0] == b[0]) & (a[:, 1] == b[1]))
+
+    def lower(f: NDArray[np.float64], beta: NDArray[np.float64] | float) -> NDArray[np.float64]:
+        lam = np.linalg.eigvalsh(f)
+        return (1.0 / (lam + np.asarray(beta)[..., None])).sum(axis=-1)
+
+    c1 = [reach(st[0]), reach(st[1])]
+    i1 = [info(0, c1[0]), info(0, c1[1])]
+    # second-step candidate sets and their information bound, per first drop
+    nxt: list[list[NDArray[np.int64]]] = [[reach(c) for c in c1[u]] for u in range(2)]
+    nxt_info: list[list[NDArray[np.float64]]] = [[info(1, c) for c in nxt[u]] for u in range(2)]
+    beta = [
+        np.array([np.linalg.eigvalsh(m).max(axis=-1).max() for m in nxt_info[u]]) for u in range(2)
+    ]
+    # all step-1 pairs with their bound, best first
+    fa = f0[None, None] + i1[0][:, None] + i1[1][None, :]  # (n0, n1, k, k)
+    lb = lower(fa, beta[0][:, None] + beta[1][None, :])
+    evals += lb.size
+    order = np.argsort(lb, axis=None)
+    for flat in order:
+        a, b = np.unravel_index(flat, lb.shape)
+        if lb[a, b] >= best_val:
+            break  # every later pair has a larger bound
+        ca, cb = c1[0][a], c1[1][b]
+        if not apart(ca[None], cb)[0]:
+            continue
+        f_ab = fa[a, b]
+        # UAV 0's second drop: bound each with UAV 1's beta, then finish UAV 1 exactly
+        cands0, inf0 = nxt[0][a], nxt_info[0][a]
+        f_abc = f_ab[None] + inf0
+        lb_c = lower(f_abc, float(beta[1][b]))
+        evals += len(lb_c)
+        for ci in np.argsort(lb_c):
+            if lb_c[ci] >= best_val:
+                break
+            cands1, inf1 = nxt[1][b], nxt_info[1][b]
+            ok = apart(cands1, cands0[ci])
+            if not ok.any():
+                continue
+            vals = np.trace(np.linalg.inv(f_abc[ci][None] + inf1[ok]), axis1=1, axis2=2)
+            evals += len(vals)
+            d = int(np.argmin(vals))
+            if vals[d] < best_val:
+                best_val = float(vals[d])
+                best_cells = np.array([[ca, cands0[ci]], [cb, cands1[ok][d]]], dtype=np.int64)
+    return DropPlan(cells=best_cells, value=best_val, method="exact", evaluations=evals)

@@ -102,3 +102,16 @@ def test_bad_inputs() -> None:
         plan_drops(_rows, np.array([[1, 1]]), criterion="interval", **_common())  # type: ignore[arg-type]
     with pytest.raises(InputError, match=r"\(n, 2, 3\)"):
         plan_drops(lambda s, c: np.zeros((len(c), 3)), np.array([[1, 1]]), **_common())  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("starts", [[[2, 2], [4, 4]], [[1, 1], [5, 5]], [[3, 3], [3, 4]]])
+def test_branch_and_bound_matches_exhaustive(starts: list[list[int]]) -> None:
+    from swarm.sensing.select import plan_two_step_exact
+
+    st = np.array(starts)
+    kw = _common()
+    kw.pop("horizon")
+    exact = plan_two_step_exact(_rows, st, **kw)  # type: ignore[arg-type]
+    full = plan_drops(_rows, st, method="exhaustive", **_common())  # type: ignore[arg-type]
+    assert exact.value == pytest.approx(full.value, rel=1e-10)
+    assert exact.method == "exact"
