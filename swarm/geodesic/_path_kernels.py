@@ -10,6 +10,8 @@ import numpy as np
 from numba import njit
 
 _INF = np.inf
+#: Integration piece of segment costs, cells.
+SUB_CELLS = 0.05
 
 
 @njit(cache=True)
@@ -51,12 +53,24 @@ def _interp(u: np.ndarray, r: float, c: float, strict: bool) -> float:
 
 @njit(cache=True)
 def _segment_cost(
-    s: np.ndarray, hx: float, hy: float, r0: float, c0: float, r1: float, c1: float
+    s: np.ndarray,
+    hx: float,
+    hy: float,
+    r0: float,
+    c0: float,
+    r1: float,
+    c1: float,
+    sub: float = SUB_CELLS,
 ) -> float:
-    """Cost of the straight segment over the cell-wise cost (pieces of 1/20 cell)."""
+    """Cost of the straight segment over the cell-wise cost.
+
+    The segment is split into pieces no longer than ``sub`` cells and the
+    cost of the cell under each piece's midpoint is used: the piecewise
+    constant integral to within ``sub`` of a cell per cost interface.
+    """
     ny, nx = s.shape
     seg = np.sqrt(((c1 - c0) * hx) ** 2 + ((r1 - r0) * hy) ** 2)
-    m = max(int(np.ceil(20.0 * max(abs(r1 - r0), abs(c1 - c0)))), 1)
+    m = max(int(np.ceil(max(abs(r1 - r0), abs(c1 - c0)) / sub)), 1)
     acc = 0.0
     for q in range(m):
         t = (q + 0.5) / m
@@ -213,11 +227,8 @@ def polyline_cost(
 ) -> tuple[float, float]:
     """Integral of the cell-wise cost along a polyline, and its length (m).
 
-    Each segment is split into pieces no longer than ``sub`` cells and the
-    cost of the cell under each piece's midpoint is used: the piecewise
-    constant integral to within ``sub`` of a cell per cost interface.
+    Each segment as in :func:`_segment_cost` (pieces of ``sub`` cells).
     """
-    ny, nx = s.shape
     cost = 0.0
     length = 0.0
     for k in range(pts.shape[0] - 1):
@@ -228,14 +239,7 @@ def polyline_cost(
         seg = np.sqrt(((c1 - c0) * hx) ** 2 + ((r1 - r0) * hy) ** 2)
         if seg == 0.0:
             continue
-        cells = max(abs(r1 - r0), abs(c1 - c0))
-        m = max(int(np.ceil(cells / sub)), 1)
-        piece = seg / m
-        for q in range(m):
-            t = (q + 0.5) / m
-            i = min(max(int(np.floor(r0 + t * (r1 - r0) + 0.5)), 0), ny - 1)
-            j = min(max(int(np.floor(c0 + t * (c1 - c0) + 0.5)), 0), nx - 1)
-            cost += s[i, j] * piece
+        cost += _segment_cost(s, hx, hy, r0, c0, r1, c1, sub)
         length += seg
     return cost, length
 

@@ -142,7 +142,8 @@ def geodesic_path(
     if cost is not None:
         c, length = path_cost(cost, (hx, hy), pts)
     else:
-        _, length = path_cost(np.ones_like(uu), (hx, hy), pts)
+        d = np.diff(pts, axis=0)
+        length = float(np.hypot(d[:, 1] * hx, d[:, 0] * hy).sum())
         c = float("nan")
     return GeodesicPath(pts, length, c)
 

@@ -34,7 +34,7 @@ from swarm.flood.scenario import Scenario
 from swarm.pce.database import CoefficientDatabase, GridInfo, write_database
 from swarm.pce.ensemble import run_ensemble
 from swarm.pce.expansion import HoldoutError, fit_pce, holdout_error, n_terms
-from swarm.pce.sampling import Prior, sample_priors, to_xi
+from swarm.pce.sampling import Prior, sample_priors
 
 __all__ = ["BuildReport", "build_database", "run_member"]
 
@@ -200,8 +200,3 @@ def build_database(
         holdout_per_step=per_step,
         content_sha256=digest,
     )
-
-
-def xi_of(priors: list[Prior], params: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    """Standard-normal coordinates of physical parameters (re-export for tools)."""
-    return to_xi(priors, params)
