@@ -1,0 +1,151 @@
+"""The linear measurement model of the planner and the estimator, from a PCE database.
+
+A drifter in cell (i, j) at database step t reports its velocity (vx, vy).
+The database's PCE gives both as polynomials of the normalised parameters xi
+(prior standard deviations). Linearised at a point xi0 (the prior mean 0 at
+first, later the latest estimate):
+
+    v(xi) ~= v(xi0) + J(i, j, t) (xi - xi0),    J = dv/dxi, shape (2, k),
+
+which for a first-order PCE is exact and is eq. 5 of the PCE paper in
+normalised units (c = J / sigma in physical units). The rows J are what the
+design criteria score; ``v(xi0) - J xi0`` is the intercept the estimator
+subtracts.
+
+Model error: the PCE is a surrogate. The database's hold-out check gives its
+relative error per step at the wet/dry edge (the worst region); the standard
+deviation of the surrogate's error in a cell is taken as that relative error
+times the root-mean-square velocity of the cell over the prior
+(``sqrt(mean^2 + var)``), so cells that are dry in every member carry none and
+cells where the flow is strong and uncertain carry most.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from swarm.errors import InputError
+from swarm.pce.database import CoefficientDatabase
+from swarm.pce.expansion import basis_norms, hermite_he
+
+__all__ = ["LinearModel", "linear_model"]
+
+
+@dataclass(frozen=True)
+class LinearModel:
+    """Velocities and their Jacobian at a linearisation point, for every cell and step.
+
+    Attributes
+    ----------
+    xi0 : ndarray (k,)
+        Linearisation point (normalised parameters).
+    v0 : ndarray (T, ny, nx, 2)
+        (vx, vy) at ``xi0``, m/s.
+    jac : ndarray (T, ny, nx, 2, k)
+        d(vx, vy)/dxi at ``xi0``, m/s per prior standard deviation.
+    sigma_model : ndarray (T, ny, nx)
+        Standard deviation of the surrogate's error per cell and step, m/s.
+    std_prior : ndarray (T, ny, nx, 2)
+        Prior standard deviation of (vx, vy) under the PCE, m/s.
+    """
+
+    xi0: NDArray[np.float64]
+    v0: NDArray[np.float64]
+    jac: NDArray[np.float64]
+    sigma_model: NDArray[np.float64]
+    std_prior: NDArray[np.float64]
+
+    @property
+    def k(self) -> int:
+        """Number of parameters."""
+        return int(self.jac.shape[-1])
+
+    @property
+    def steps(self) -> int:
+        """Number of database steps."""
+        return int(self.jac.shape[0])
+
+    def rows(self, step: int, cells: ArrayLike) -> NDArray[np.float64]:
+        """(n, 2, k) rows of the drops in ``cells`` (n, 2) at database ``step``."""
+        t = self._step(step)
+        c = np.atleast_2d(np.asarray(cells, dtype=np.int64))
+        return self.jac[t, c[:, 0], c[:, 1]]
+
+    def intercept(self, step: int, cells: ArrayLike) -> NDArray[np.float64]:
+        """(n, 2) ``v(xi0) - J xi0``: the measurement minus it is ``J xi + error``."""
+        t = self._step(step)
+        c = np.atleast_2d(np.asarray(cells, dtype=np.int64))
+        return self.v0[t, c[:, 0], c[:, 1]] - self.jac[t, c[:, 0], c[:, 1]] @ self.xi0
+
+    def model_sigma(self, step: int, cells: ArrayLike) -> NDArray[np.float64]:
+        """(n,) surrogate error standard deviation of the drops, m/s."""
+        t = self._step(step)
+        c = np.atleast_2d(np.asarray(cells, dtype=np.int64))
+        return self.sigma_model[t, c[:, 0], c[:, 1]]
+
+    def _step(self, step: int) -> int:
+        t = int(step)
+        if not 0 <= t < self.steps:
+            raise InputError(f"step {t} is outside the database's 0..{self.steps - 1}")
+        return t
+
+
+def _values_and_grads(
+    coef: NDArray[np.float64], indices: NDArray[np.int64], xi0: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """PCE value (out,) and gradient (k, out) at xi0 for flat coefficients (P+1, out)."""
+    k = indices.shape[1]
+    deg = int(indices.max(initial=0))
+    he = hermite_he(xi0, deg)  # (k, deg+1)
+    # He_n' = n He_{n-1}
+    dhe = np.zeros_like(he)
+    for n in range(1, deg + 1):
+        dhe[:, n] = n * he[:, n - 1]
+    vals = he[np.arange(k)[None, :], indices]  # (P+1, k)
+    psi = np.prod(vals, axis=1)
+    grads = np.empty((k, indices.shape[0]))
+    for q in range(k):
+        part = vals.copy()
+        part[:, q] = dhe[q, indices[:, q]]
+        grads[q] = np.prod(part, axis=1)
+    return psi @ coef, grads @ coef
+
+
+def linear_model(db: CoefficientDatabase, xi0: ArrayLike | None = None) -> LinearModel:
+    """Linearise the database's velocity PCEs at ``xi0`` (default: the prior mean).
+
+    Raises
+    ------
+    InputError
+        ``xi0`` of the wrong length or not finite.
+    """
+    k = len(db.priors)
+    x0 = np.zeros(k) if xi0 is None else np.asarray(xi0, dtype=np.float64).reshape(-1)
+    if x0.shape != (k,) or not np.isfinite(x0).all():
+        raise InputError(f"linearisation point must be {k} finite values, got {x0.shape}")
+    t, ny, nx = db.coef["vx"].shape[1:]
+    norms = basis_norms(db.indices)
+    v0 = np.empty((t, ny, nx, 2))
+    jac = np.empty((t, ny, nx, 2, k))
+    ms = np.zeros((t, ny, nx, 2))
+    var = np.zeros((t, ny, nx, 2))
+    for a, name in enumerate(("vx", "vy")):
+        coef = db.coef[name].astype(np.float64).reshape(db.indices.shape[0], -1)
+        val, grad = _values_and_grads(coef, db.indices, x0)
+        v0[..., a] = val.reshape(t, ny, nx)
+        jac[..., a, :] = np.moveaxis(grad.reshape(k, t, ny, nx), 0, -1)
+        var[..., a] = (coef[1:] ** 2 * norms[1:, None]).sum(axis=0).reshape(t, ny, nx)
+        ms[..., a] = coef[0].reshape(t, ny, nx) ** 2 + var[..., a]
+    rel = np.zeros(t)
+    for name in ("vx", "vy"):
+        h = db.holdout.get(name)
+        if h is not None:
+            per = h.masked_per_step if h.masked_per_step is not None else h.per_step
+            per = np.nan_to_num(np.asarray(per, dtype=np.float64), nan=0.0)
+            rel = np.maximum(rel, per)
+    rms = np.sqrt(ms.mean(axis=-1))
+    sigma_model = rel[:, None, None] * rms
+    return LinearModel(xi0=x0, v0=v0, jac=jac, sigma_model=sigma_model, std_prior=np.sqrt(var))
