@@ -122,6 +122,12 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     ecov.add_argument("--out", default=None, help="folder for table.md and results.json")
     ecov.add_argument("--no-progress", action="store_true")
+    esen = exp_sub.add_parser(
+        "sensing", help="Figs. 4-5 of the PCE paper: drop planning against baselines"
+    )
+    from swarm.sensing.experiment import add_arguments
+
+    add_arguments(esen)
     return parser
 
 
@@ -158,6 +164,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             from swarm.routing import experiment
 
             result = experiment.run_cli(args)
+        elif args.command == "experiment" and args.what == "sensing":
+            from swarm.sensing import experiment as sensing_experiment
+
+            result = sensing_experiment.run_cli(args)
         else:  # pragma: no cover - argparse requires a known subcommand
             parser.error("unknown command")
             return 2

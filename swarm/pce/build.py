@@ -11,7 +11,9 @@ The ground station's numerics in one call (:func:`build_database`):
 4. evaluate it on the hold-out members: relative error overall and per step,
    and split into the cells wet in every member at that step ("always wet")
    and the cells wet in some members only (the wet/dry edge, where a smooth
-   expansion of a field that switches on and off does worst);
+   expansion of a field that switches on and off does worst); and per cell
+   and step, the root-mean-square error, stored with the database as the
+   surrogate's own error where a drifter lands;
 5. write the database (:mod:`swarm.pce.database`).
 """
 
@@ -140,6 +142,7 @@ def build_database(
     wet: dict[str, float] = {}
     edge: dict[str, float] = {}
     per_step: dict[str, list[float]] = {}
+    maps: dict[str, np.ndarray] = {}
     if holdout > 0:
         thr = scenario.flood_threshold_m
         all_depth = np.concatenate([train["depth"], test["depth"]])
@@ -158,6 +161,8 @@ def build_database(
                 float(e_wet.masked_overall) if e_wet.masked_overall is not None else float("nan")
             )
             per_step[v] = [float(x) for x in e_edge.per_step]
+            diff = pces[v].evaluate(xi_t) - test[v]
+            maps[v] = np.sqrt(np.mean(diff * diff, axis=0))
         # the velocity as a vector field: combine vx and vy
         px = pces["vx"].evaluate(xi_t)
         py = pces["vy"].evaluate(xi_t)
@@ -181,7 +186,9 @@ def build_database(
         origin=(float(c), float(f)),
     )
     times = np.arange(1, train["vx"].shape[1] + 1) * scenario.output_dt_s
-    db = CoefficientDatabase.from_pces(grid, times, pces, members=members, holdout=errs or None)
+    db = CoefficientDatabase.from_pces(
+        grid, times, pces, members=members, holdout=errs or None, error_maps=maps or None
+    )
     digest = write_database(out, db)
     t3 = time.perf_counter()
     return BuildReport(

@@ -25,6 +25,9 @@ Layout, schema version 1
                               shuffle + gzip level 4 + Fletcher-32 per chunk
     /pce/<var>/holdout_rel_error_per_step           float64 (T,)  (optional)
     /pce/<var>/holdout_masked_rel_error_per_step    float64 (T,)  (optional)
+    /pce/<var>/holdout_rms_error                    float32 (T, ny, nx), the variable's
+                              units (optional): root-mean-square hold-out error per cell
+                              and step, the surrogate's own error where a drifter lands
 
 Grid: cell ``(i, j)`` (row, column) of a ``(ny, nx)`` field has its centre at
 ``x = origin[0] + (j + 0.5) * dx_m``, ``y = origin[1] + (i + 0.5) * dy_m`` in
@@ -204,6 +207,9 @@ class CoefficientDatabase:
     content_sha256 : str
         Content hash (module docstring); set by :func:`read_database`, empty
         on an object built in memory.
+    error_maps : dict of str to ndarray of float32, shape (T, ny, nx)
+        Optional per-cell root-mean-square hold-out error of each variable,
+        in its units, >= 0.
 
     Raises
     ------
@@ -222,6 +228,7 @@ class CoefficientDatabase:
     created: str = field(default_factory=_now_iso)
     software_version: str = __version__
     content_sha256: str = ""
+    error_maps: Mapping[str, npt.NDArray[np.floating[Any]]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not isinstance(self.grid, GridInfo):
@@ -279,6 +286,19 @@ class CoefficientDatabase:
         object.__setattr__(self, "coef", coef)
         object.__setattr__(self, "members", int(m))
         object.__setattr__(self, "holdout", holdout)
+        maps: dict[str, npt.NDArray[np.float32]] = {}
+        for var, e in self.error_maps.items():
+            if var not in coef:
+                raise InputError(f"error_maps[{var!r}]: no coefficients for that variable")
+            arr = np.ascontiguousarray(e, dtype=COEF_DTYPE)
+            if arr.shape != shape[1:]:
+                raise InputError(
+                    f"error_maps[{var!r}]: expected shape {shape[1:]}, got {arr.shape}"
+                )
+            if not (np.all(np.isfinite(arr)) and np.all(arr >= 0)):
+                raise InputError(f"error_maps[{var!r}]: values must be finite and >= 0")
+            maps[var] = arr
+        object.__setattr__(self, "error_maps", maps)
 
     @property
     def variables(self) -> tuple[str, ...]:
@@ -312,6 +332,7 @@ class CoefficientDatabase:
         *,
         members: int,
         holdout: Mapping[str, HoldoutError] | None = None,
+        error_maps: Mapping[str, npt.ArrayLike] | None = None,
     ) -> CoefficientDatabase:
         """Build a database from fitted expansions of each variable.
 
@@ -326,6 +347,8 @@ class CoefficientDatabase:
         members : int
             Ensemble size used in the fit.
         holdout : mapping of str to HoldoutError, optional
+        error_maps : mapping of str to array_like (T, ny, nx), optional
+            Per-cell hold-out RMS error of each variable.
 
         Returns
         -------
@@ -348,6 +371,7 @@ class CoefficientDatabase:
             coef={v: np.asarray(p.coef) for v, p in pces.items()},
             members=members,
             holdout=dict(holdout or {}),
+            error_maps={v: np.asarray(e) for v, e in (error_maps or {}).items()},
         )
 
 
@@ -511,6 +535,17 @@ def _write(f: h5py.File, db: CoefficientDatabase) -> None:
             if ho.masked_overall is not None and ho.masked_per_step is not None:
                 vg.attrs["holdout_masked_rel_error"] = np.float64(ho.masked_overall)
                 vg.create_dataset("holdout_masked_rel_error_per_step", data=ho.masked_per_step)
+        em = db.error_maps.get(var)
+        if em is not None:
+            vg.create_dataset(
+                "holdout_rms_error",
+                data=em,
+                chunks=(1, db.grid.ny, db.grid.nx),
+                compression="gzip",
+                compression_opts=_GZIP_LEVEL,
+                shuffle=True,
+                fletcher32=True,
+            )
 
 
 def _fsync(path: str) -> None:
@@ -632,6 +667,7 @@ def _parse(loaded: _Loaded, where: str) -> CoefficientDatabase:
             for n, m, s, u in zip(names, means, stds, units, strict=True)
         )
         coef: dict[str, Any] = {}
+        maps: dict[str, Any] = {}
         holdout: dict[str, HoldoutError] = {}
         for var in VARIABLES:
             group = f"/pce/{var}"
@@ -645,6 +681,8 @@ def _parse(loaded: _Loaded, where: str) -> CoefficientDatabase:
                     f"{where}: {group}/coef has dtype {c.dtype}, expected {COEF_DTYPE}"
                 )
             coef[var] = c
+            if f"{group}/holdout_rms_error" in ds:
+                maps[var] = ds[f"{group}/holdout_rms_error"]
             if "holdout_rel_error" in at[group]:
                 masked = "holdout_masked_rel_error" in at[group]
                 holdout[var] = HoldoutError(
@@ -667,6 +705,7 @@ def _parse(loaded: _Loaded, where: str) -> CoefficientDatabase:
             created=attr("/", "created"),
             software_version=attr("/", "software_version"),
             content_sha256=str(_plain(at["/"].get(_HASH_ATTR, ""))),
+            error_maps=maps,
         )
     except InputError as exc:
         raise DatabaseError(f"{where}: inconsistent contents: {exc}") from exc

@@ -78,6 +78,9 @@ class _Scorer:
         self.w = 1.0 / (sigma_e * sigma_e)
         self.two_delta = 2.0 * delta
         self.evaluations = 0
+        # past measurements' rows for the paper's criterion (it has no prior term)
+        self.g_past = np.zeros((k, k))
+        self.gv_past = np.zeros(k)
 
     def stats(self, rows: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Per candidate (n, 2, k): its R^T R and R^T (2 delta 1)."""
@@ -89,6 +92,8 @@ class _Scorer:
         """Criterion for stacked (n, k, k) sums of R^T R and (n, k) of R^T 2delta."""
         self.evaluations += g.shape[0]
         if self.criterion == "paper":
+            g = g + self.g_past[None]
+            gv = gv + self.gv_past[None]
             out = np.full(g.shape[0], np.inf)
             ok = np.linalg.cond(g) < 1e12
             if ok.any():
@@ -134,6 +139,7 @@ def plan_drops(
     no_fly: NDArray[np.bool_] | None = None,
     method: str = "greedy",
     exchange_rounds: int = 5,
+    past_rows: NDArray[np.float64] | None = None,
 ) -> DropPlan:
     """Plan ``horizon`` drops for every UAV (see the module docstring).
 
@@ -150,6 +156,10 @@ def plan_drops(
     sigma_e, delta : float
         Measurement error standard deviation and bound (m/s); delta defaults
         to sqrt(3) sigma_e.
+    past_rows : (m, k), optional
+        Rows of the past measurements, for the paper's criterion, which
+        stacks past and planned rows (the other criteria take the past
+        through ``prior_info``).
     """
     st = np.atleast_2d(np.asarray(starts, dtype=np.int64))
     j = st.shape[0]
@@ -159,6 +169,10 @@ def plan_drops(
         raise InputError(f"sigma_e must be > 0, got {sigma_e}")
     f0 = np.eye(k) if prior_info is None else np.asarray(prior_info, dtype=np.float64)
     scorer = _Scorer(criterion, k, f0, sigma_e, np.sqrt(3.0) * sigma_e if delta is None else delta)
+    if past_rows is not None:
+        pr = np.asarray(past_rows, dtype=np.float64).reshape(-1, k)
+        scorer.g_past = pr.T @ pr
+        scorer.gv_past = pr.T @ np.full(len(pr), scorer.two_delta)
     sep = (float(spacing[0]), float(spacing[1]), float(min_separation_m))
     hx, hy = float(spacing[0]), float(spacing[1])
 

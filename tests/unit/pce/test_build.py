@@ -62,6 +62,9 @@ def test_build_writes_a_database_that_reproduces_the_members(small: Path, tmp_pa
     for v in ("vx", "vy", "depth", "velocity"):
         assert 0.0 <= rep.holdout_rel_error[v] < 1.0
     assert len(rep.holdout_per_step["depth"]) == 6
+    back = read_database(tmp_path / "db.h5")
+    assert set(back.error_maps) == {"vx", "vy", "depth"}
+    assert back.error_maps["vx"].shape == (6, *rep.grid) and (back.error_maps["vx"] >= 0).all()
 
 
 def test_too_few_members_fail_before_running(small: Path, tmp_path: Path) -> None:

@@ -57,6 +57,7 @@ def _db() -> CoefficientDatabase:
             "vy": HoldoutError(0.04, np.array([0.1, 0.02, 0.03])),
         },
         created="2026-05-01T12:00:00+00:00",
+        error_maps={"vx": np.abs(rng.normal(size=(T, NY, NX)))},
     )
 
 
@@ -88,6 +89,10 @@ def _assert_same(a: CoefficientDatabase, b: CoefficientDatabase) -> None:
         else:
             np.testing.assert_array_equal(ha.masked_per_step, hb.masked_per_step)
     assert a.created == b.created and a.software_version == b.software_version
+    assert a.error_maps.keys() == b.error_maps.keys()
+    for v, e in a.error_maps.items():
+        assert b.error_maps[v].dtype == np.float32
+        np.testing.assert_array_equal(e, b.error_maps[v])
 
 
 def test_round_trip_all_fields(written: tuple[Path, CoefficientDatabase, str]) -> None:
@@ -309,3 +314,13 @@ def test_from_fitted_expansions(tmp_path: Path) -> None:
     np.testing.assert_allclose(lc, -2.0 * c, rtol=1e-5, atol=1e-5)  # float32 storage
     np.testing.assert_allclose(v0, 0.0, atol=1e-4)
     assert back.holdout["vx"].overall < 1e-6
+
+
+def test_error_maps_are_validated() -> None:
+    db = _db()
+    kw = {f: getattr(db, f) for f in ("grid", "times_s", "priors", "order", "indices", "coef",
+                                       "members")}  # fmt: skip
+    with pytest.raises(InputError, match="error_maps"):
+        CoefficientDatabase(**kw, error_maps={"vx": np.zeros((T, NY))})
+    with pytest.raises(InputError, match="error_maps"):
+        CoefficientDatabase(**kw, error_maps={"vx": -np.ones((T, NY, NX))})

@@ -77,3 +77,36 @@ def test_bad_inputs() -> None:
         linear_model(db, [0.0, np.nan, 1.0])
     with pytest.raises(InputError):
         linear_model(db).rows(4, [[0, 0]])
+
+
+def test_surrogate_matches_the_full_linearisation() -> None:
+    from swarm.sensing.model import VelocitySurrogate
+
+    db = _db(2)
+    xi = np.array([0.2, -1.0, 0.5])
+    lm = linear_model(db, xi)
+    sur = VelocitySurrogate(db)
+    cells = np.array([[0, 0], [2, 4], [1, 3], [1, 3]])
+    v, jac = sur.at(xi, 3, cells)
+    assert np.allclose(v, lm.v0[3, cells[:, 0], cells[:, 1]])
+    assert np.allclose(jac, lm.rows(3, cells))
+    assert np.allclose(sur.model_sigma(3, cells), lm.model_sigma(3, cells))
+    with pytest.raises(InputError):
+        sur.at(xi, 9, cells)
+
+
+def test_model_error_from_error_maps_takes_the_neighbourhood_max() -> None:
+    base = _db(1)
+    ex = np.zeros((4, 3, 5))
+    ex[1, 0, 0] = 0.2  # one bad cell at step 1
+    ey = np.full((4, 3, 5), 0.01)
+    db = CoefficientDatabase(
+        grid=base.grid, times_s=base.times_s, priors=base.priors, order=1,
+        indices=base.indices, coef=base.coef, members=40, holdout=base.holdout,
+        error_maps={"vx": ex, "vy": ey},
+    )  # fmt: skip
+    sm = linear_model(db).sigma_model
+    bad = np.sqrt(0.5 * (0.2**2 + 0.01**2))
+    assert np.isclose(sm[1, 1, 1], bad, rtol=1e-5) and np.isclose(sm[1, 0, 0], bad, rtol=1e-5)
+    assert np.isclose(sm[1, 2, 4], np.sqrt(0.5 * 0.01**2), rtol=1e-5)  # far from it
+    assert np.isclose(sm[0, 0, 0], np.sqrt(0.5 * 0.01**2), rtol=1e-5)  # other step

@@ -1,0 +1,768 @@
+"""``swarm experiment sensing``: the PCE paper's Figs. 4-5, with baselines and a truth.
+
+For every seed, hidden parameters xi* are drawn from the priors (standard
+normal in prior standard deviations, clipped to +-2.5). The truth is the
+flood model run at xi* (``truth="model"``, the default: the surrogate's own
+error is then part of the problem) or the PCE evaluated at xi*
+(``truth="pce"``: the planner in isolation). Then, for ``steps`` planning
+steps of dT, every method chooses one drop per UAV inside its reachable set;
+the drifters report the true velocity of their cell at that step plus a
+uniform error within +-delta per component; the estimator updates.
+
+Methods:
+
+``planned``
+    Receding horizon: plan ``horizon`` steps with the chosen criterion
+    (default A-optimal), fly the first. Rows are whitened by each cell's
+    error (instrument plus surrogate), past measurements enter as
+    information.
+``paper``
+    The same with the paper's criterion (eq. 9) taken literally.
+``random``
+    A uniformly random reachable cell per UAV.
+``lawnmower``
+    Each UAV sweeps its strip of the flood-prone area (cells whose velocity
+    varies over the prior) in lanes one reach radius apart, advancing one
+    reach radius per step.
+``max_variance``
+    Each UAV takes the reachable cell where the predicted velocity variance
+    under the current estimate is largest.
+
+Estimator (all methods alike): Gauss-Newton on the PCE with the prior
+N(0, I) (maximum a posteriori; exact in one step for a first-order PCE), row
+errors sigma^2 = delta^2 / 3 + sigma_model^2; set-membership bounds on the
+model linearised at the estimate with bounds delta + 3 sigma_model. With
+``truth="pce"`` the surrogate error is zero by construction and is left out.
+
+Reported per step, medians over seeds: the paper's criterion on all rows so
+far (``criterion``), the RMSE of the estimate in prior standard deviations
+(``param_rmse``), the mean set-membership interval width (``interval_width``,
+prior SDs, box +-4) and the posterior trace (``a_opt``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from swarm.errors import InputError, SwarmError
+from swarm.sensing.design import criterion as design_criterion
+from swarm.sensing.estimate import least_squares, set_membership
+from swarm.sensing.model import VelocitySurrogate
+from swarm.sensing.reachable import reach_radius_m, reachable_cells
+from swarm.sensing.select import plan_drops
+
+__all__ = ["METHODS", "SensingConfig", "run_cli", "run_experiment"]
+
+METHODS: tuple[str, ...] = ("planned", "paper", "random", "lawnmower", "max_variance")
+_METRICS = ("criterion", "param_rmse", "interval_width", "a_opt")
+
+
+@dataclass(frozen=True)
+class SensingConfig:
+    """Settings of the experiment (see the module docstring)."""
+
+    scenario: str = "canyon"
+    agents: int = 2
+    horizon: int = 2
+    steps: int = 10
+    seeds: int = 20
+    truth: str = "model"
+    criterion: str = "a_opt"
+    members: int = 40
+    holdout: int = 10
+    order: int = 2
+    delta_m_s: float = 0.05
+    speed_m_s: float = 10.0
+    step_s: float = 90.0
+    tau_s: float = 60.0
+    first_step: int | None = None
+    min_separation_m: float = 0.0
+    methods: tuple[str, ...] = METHODS
+    database: str | None = None
+    starts: tuple[tuple[int, int], ...] | None = None
+    gauss_newton: int = 4
+    estimator: str = "pce"
+    workers: int = 2
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def check(self) -> None:
+        """Raise InputError naming the first bad setting."""
+        if self.agents < 1 or self.horizon < 1 or self.steps < 1 or self.seeds < 1:
+            raise InputError("--agents, --horizon, --steps and --seeds must be >= 1")
+        if self.truth not in ("model", "pce"):
+            raise InputError(f"--truth must be 'model' or 'pce', got {self.truth!r}")
+        if self.criterion not in ("a_opt", "d_opt", "e_opt", "paper"):
+            raise InputError(f"--criterion {self.criterion!r}: use a_opt, d_opt, e_opt or paper")
+        unknown = [m for m in self.methods if m not in METHODS]
+        if unknown or not self.methods:
+            raise InputError(f"--methods: unknown {unknown}; choose from {', '.join(METHODS)}")
+        if not self.delta_m_s > 0:
+            raise InputError(f"--delta must be > 0 m/s, got {self.delta_m_s}")
+        if self.starts is not None and len(self.starts) != self.agents:
+            raise InputError(f"--starts gives {len(self.starts)} cells for {self.agents} agents")
+
+
+@dataclass
+class _Problem:
+    """What every seed and method shares."""
+
+    cfg: SensingConfig
+    sur: VelocitySurrogate
+    scenario: Any
+    priors_mean: NDArray[np.float64]
+    priors_std: NDArray[np.float64]
+    shape: tuple[int, int]
+    spacing: tuple[float, float]
+    radius: float
+    first: int
+    starts: NDArray[np.int64]
+    lanes: list[NDArray[np.float64]]
+    prone: NDArray[np.bool_]
+    depth_mean: NDArray[np.float64]
+
+
+def _sigma_noise(cfg: SensingConfig) -> float:
+    return cfg.delta_m_s / np.sqrt(3.0)
+
+
+def _default_starts(var: NDArray[np.float64], j: int, radius: float, spacing: tuple[float, float]):
+    """j cells of largest velocity variance, at least one reach radius apart."""
+    order = np.argsort(var, axis=None)[::-1]
+    hx, hy = spacing
+    out: list[tuple[int, int]] = []
+    for flat in order:
+        r, c = divmod(int(flat), var.shape[1])
+        if all(((r - a) * hy) ** 2 + ((c - b) * hx) ** 2 >= radius**2 for a, b in out):
+            out.append((r, c))
+            if len(out) == j:
+                break
+    if len(out) < j:
+        raise InputError(f"cannot place {j} agents one reach radius apart on this map")
+    return np.array(out, dtype=np.int64)
+
+
+def _lanes(
+    prone: NDArray[np.bool_], j: int, radius: float, spacing: tuple[float, float]
+) -> list[NDArray[np.float64]]:
+    """Boustrophedon sweep of the flood-prone bounding box, one strip per UAV (metres)."""
+    hx, hy = spacing
+    rows, cols = np.nonzero(prone)
+    if len(rows) == 0:
+        rows, cols = np.nonzero(np.ones_like(prone))
+    x0, x1 = cols.min() * hx, cols.max() * hx
+    y0, y1 = rows.min() * hy, rows.max() * hy
+    out = []
+    edges = np.linspace(y0, y1, j + 1)
+    for u in range(j):
+        lo, hi = edges[u], edges[u + 1]
+        n = max(1, int(np.ceil((hi - lo) / radius)) + 1)
+        ys = np.linspace(lo, hi, n)
+        pts = []
+        for i, y in enumerate(ys):
+            xa, xb = (x0, x1) if i % 2 == 0 else (x1, x0)
+            pts += [(xa, y), (xb, y)]
+        out.append(np.array(pts))
+    return out
+
+
+def _advance(
+    path: NDArray[np.float64], s0: float, dist: float
+) -> tuple[NDArray[np.float64], float]:
+    """Point at arc length s0 + dist along a polyline (clamped at its end, then reversed)."""
+    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    total = float(seg.sum())
+    s = s0 + dist
+    if total <= 0:
+        return path[0], s
+    s_eff = s % (2 * total)
+    if s_eff > total:
+        s_eff = 2 * total - s_eff
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    i = int(np.clip(np.searchsorted(cum, s_eff) - 1, 0, len(seg) - 1))
+    f = (s_eff - cum[i]) / seg[i] if seg[i] > 0 else 0.0
+    return path[i] + f * (path[i + 1] - path[i]), s
+
+
+class _Run:
+    """One method on one seed."""
+
+    def __init__(self, pb: _Problem, method: str, seed: int, truth: NDArray[np.float64]):
+        self.pb = pb
+        self.method = method
+        self.truth = truth  # (T, ny, nx, 2)
+        self.rng = np.random.default_rng([seed, METHODS.index(method)])
+        self.noise_rng = np.random.default_rng([seed, 99])
+        self.k = pb.sur.k
+        self.cells: list[tuple[int, int, int]] = []  # (step, row, col)
+        self.y: list[NDArray[np.float64]] = []
+        self.xi = np.zeros(self.k)
+        self.cov: NDArray[np.float64] = np.eye(self.k)
+        self.xi_model: NDArray[np.float64] | None = None
+        self.path_s = np.zeros(pb.cfg.agents)
+        self.path_started = np.zeros(pb.cfg.agents, dtype=bool)
+        self.track: list[NDArray[np.int64]] = []
+        use_model_error = pb.cfg.truth == "model"
+        self.model_error = use_model_error
+
+    # -- measurement model at the current estimate -----------------------------------
+    def _sig_model(self, step: int, cells: NDArray[np.int64]) -> NDArray[np.float64]:
+        if not self.model_error:
+            return np.zeros(len(cells))
+        return self.pb.sur.model_sigma(step, cells)
+
+    def _stacked(
+        self, xi: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Rows (m, k), observations minus intercept (m,), model sigma (m,) of all measurements."""
+        a_rows, obs, sm = [], [], []
+        by_step: dict[int, list[int]] = {}
+        for i, (t, _, _) in enumerate(self.cells):
+            by_step.setdefault(t, []).append(i)
+        for t, idx in by_step.items():
+            cells = np.array([self.cells[i][1:] for i in idx], dtype=np.int64)
+            v, jac = self.pb.sur.at(xi, t, cells)
+            inter = v - jac @ xi
+            ys = np.array([self.y[i] for i in idx])
+            s = self._sig_model(t, cells)
+            for n in range(len(idx)):
+                a_rows.append(jac[n])
+                obs.append(ys[n] - inter[n])
+                sm.append([s[n], s[n]])
+        return (
+            np.concatenate(a_rows).reshape(-1, self.k),
+            np.concatenate(obs).reshape(-1),
+            np.array(sm).reshape(-1),
+        )
+
+    def _estimate(self) -> None:
+        sn = _sigma_noise(self.pb.cfg)
+        xi = self.xi.copy()
+        iters = 1 if self.pb.sur.indices.max() <= 1 else self.pb.cfg.gauss_newton
+        for _ in range(iters):
+            a, obs, sm = self._stacked(xi)
+            est = least_squares(a, obs, np.sqrt(sn * sn + sm * sm), prior=True)
+            step = np.linalg.norm(est.xi - xi)
+            xi = np.clip(est.xi, -4.0, 4.0)
+            self.cov = est.cov
+            if step < 1e-4:
+                break
+        self.xi = xi
+        if self.pb.cfg.estimator == "model":
+            self._refine_with_model()
+
+    def _model_at(self, xi: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(m,) model velocities at the measurements, flattened like the observations."""
+        from swarm.pce.build import run_member
+
+        res = run_member(self.pb.scenario, self.pb.priors_mean + self.pb.priors_std * xi)
+        return np.concatenate([[res["vx"][t, r, c], res["vy"][t, r, c]] for t, r, c in self.cells])
+
+    def _refine_with_model(self) -> None:
+        """Levenberg-Marquardt on the flood model itself (MAP with the prior N(0, I)).
+
+        The ground station can run the model: the surrogate's bias then leaves
+        the estimate. Starts from the better of the surrogate's estimate and
+        the previous step's; the Jacobian is by forward differences of the
+        model (k + 1 runs per iteration).
+        """
+        sn = _sigma_noise(self.pb.cfg)
+        y = np.concatenate(self.y)
+
+        def objective(x: NDArray[np.float64], pred: NDArray[np.float64]) -> float:
+            return float(((y - pred) ** 2).sum() / (sn * sn) + (x * x).sum())
+
+        starts = [self.xi] + ([self.xi_model] if self.xi_model is not None else [])
+        evals = [(objective(x, p), x, p) for x in starts for p in [self._model_at(x)]]
+        best, xi, pred = min(evals, key=lambda e: e[0])
+        lam = 1e-2
+        h = 0.05
+        jac = np.zeros((len(y), self.k))
+        for _ in range(self.pb.cfg.gauss_newton):
+            for q in range(self.k):
+                e = np.zeros(self.k)
+                e[q] = h
+                jac[:, q] = (self._model_at(xi + e) - pred) / h
+            f = jac.T @ jac / (sn * sn) + np.eye(self.k)
+            g = jac.T @ (y - pred) / (sn * sn) - xi
+            improved = False
+            for _try in range(4):
+                d = np.linalg.solve(f + lam * np.diag(np.diag(f)), g)
+                cand = np.clip(xi + d, -4.0, 4.0)
+                p2 = self._model_at(cand)
+                o2 = objective(cand, p2)
+                if o2 < best:
+                    improved = o2 < best - 1e-3 * max(best, 1.0)
+                    xi, pred, best = cand, p2, o2
+                    lam = max(lam / 3.0, 1e-4)
+                    break
+                lam *= 4.0
+            if not improved:
+                break
+        self.cov = np.asarray(
+            np.linalg.inv(jac.T @ jac / (sn * sn) + np.eye(self.k)), dtype=np.float64
+        )
+        self.xi = xi
+        self.xi_model = xi.copy()
+
+    def _info(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Prior-plus-past information in whitened units, and the raw past rows."""
+        if not self.cells:
+            return np.eye(self.k), np.zeros((0, self.k))
+        sn = _sigma_noise(self.pb.cfg)
+        a, _, sm = self._stacked(self.xi)
+        w = sn * sn / (sn * sn + sm * sm)
+        return np.eye(self.k) + (a * w[:, None]).T @ a / (sn * sn), a
+
+    # -- methods ---------------------------------------------------------------------
+    def _reach(self, cell: NDArray[np.int64]) -> NDArray[np.int64]:
+        pb = self.pb
+        return reachable_cells((int(cell[0]), int(cell[1])), pb.radius, pb.spacing, pb.shape)
+
+    def _free(self, cells: NDArray[np.int64], taken: list[NDArray[np.int64]]) -> NDArray[np.bool_]:
+        hx, hy = self.pb.spacing
+        sep = self.pb.cfg.min_separation_m
+        ok = np.ones(len(cells), dtype=bool)
+        for o in taken:
+            d2 = ((cells[:, 0] - o[0]) * hy) ** 2 + ((cells[:, 1] - o[1]) * hx) ** 2
+            ok &= (d2 >= sep * sep) & ~((cells[:, 0] == o[0]) & (cells[:, 1] == o[1]))
+        return ok
+
+    def choose(self, pos: NDArray[np.int64], t: int) -> NDArray[np.int64]:
+        pb, cfg = self.pb, self.pb.cfg
+        j = cfg.agents
+        if self.method in ("planned", "paper"):
+            h = min(cfg.horizon, pb.sur.shape[0] - t)
+            sn = _sigma_noise(cfg)
+            crit = cfg.criterion if self.method == "planned" else "paper"
+            xi = self.xi.copy()
+
+            def rows(step: int, cells: NDArray[np.int64]) -> NDArray[np.float64]:
+                _, jac = pb.sur.at(xi, step, cells)
+                if crit == "paper":
+                    return jac
+                sm = self._sig_model(step, cells)
+                return jac * (sn / np.sqrt(sn * sn + sm * sm))[:, None, None]
+
+            f0, past = self._info()
+            plan = plan_drops(
+                rows,
+                pos,
+                horizon=h,
+                first_step=t,
+                radius_m=pb.radius,
+                spacing=pb.spacing,
+                shape=pb.shape,
+                k=self.k,
+                prior_info=f0,
+                sigma_e=sn,
+                delta=cfg.delta_m_s,
+                criterion=crit,
+                min_separation_m=cfg.min_separation_m,
+                past_rows=past if crit == "paper" else None,
+            )
+            return plan.cells[:, 0]
+        out: list[NDArray[np.int64]] = []
+        for u in range(j):
+            cand = self._reach(pos[u])
+            cand = cand[self._free(cand, out)]
+            if len(cand) == 0:
+                raise InputError(f"agent {u} has no free reachable cell at step {t}")
+            if self.method == "random":
+                pick = cand[int(self.rng.integers(len(cand)))]
+            elif self.method == "max_variance":
+                _, jac = pb.sur.at(self.xi, t, cand)
+                var = np.einsum("nri,ij,nrj->n", jac, self.cov, jac)
+                pick = cand[int(np.argmax(var))]
+            else:  # lawnmower
+                pick = self._lawn(u, pos[u], cand)
+            out.append(pick)
+        return np.array(out, dtype=np.int64)
+
+    def _lawn(self, u: int, cell: NDArray[np.int64], cand: NDArray[np.int64]) -> NDArray[np.int64]:
+        pb = self.pb
+        hx, hy = pb.spacing
+        here = np.array([cell[1] * hx, cell[0] * hy])
+        lane = pb.lanes[u]
+        if not self.path_started[u]:
+            d = float(np.linalg.norm(lane[0] - here))
+            if d > pb.radius:
+                target = here + (lane[0] - here) * (pb.radius / d)
+            else:
+                self.path_started[u] = True
+                target, self.path_s[u] = _advance(lane, 0.0, pb.radius - d)
+        else:
+            target, self.path_s[u] = _advance(lane, float(self.path_s[u]), pb.radius)
+        xy = np.column_stack([cand[:, 1] * hx, cand[:, 0] * hy])
+        return cand[int(np.argmin(((xy - target) ** 2).sum(axis=1)))]
+
+    # -- one step --------------------------------------------------------------------
+    def step(self, pos: NDArray[np.int64], t: int) -> tuple[NDArray[np.int64], dict[str, float]]:
+        cfg = self.pb.cfg
+        cells = self.choose(pos, t)
+        for c in cells:
+            v = self.truth[t, c[0], c[1]]
+            noise = self.noise_rng.uniform(-cfg.delta_m_s, cfg.delta_m_s, 2)
+            self.cells.append((t, int(c[0]), int(c[1])))
+            self.y.append(v + noise)
+        self.track.append(cells.copy())
+        self._estimate()
+        return cells, self.metrics()
+
+    def metrics(self) -> dict[str, float]:
+        cfg = self.pb.cfg
+        a, obs, sm = self._stacked(self.xi)
+        crit = design_criterion("paper", a, delta=cfg.delta_m_s)
+        try:
+            sm_bounds = set_membership(a, obs, cfg.delta_m_s + 3.0 * sm, box=4.0)
+            width = float(np.mean(sm_bounds.width))
+        except SwarmError:
+            width = float("nan")
+        return {
+            "criterion": float(crit),
+            "param_rmse": float("nan"),  # filled by the caller (needs the truth)
+            "interval_width": width,
+            "a_opt": float(np.trace(self.cov)),
+        }
+
+
+def _truth(pb: _Problem, xi_true: NDArray[np.float64]) -> NDArray[np.float64]:
+    t, ny, nx = pb.sur.shape
+    if pb.cfg.truth == "pce":
+        out = np.empty((t, ny, nx, 2))
+        cells = np.indices((ny, nx)).reshape(2, -1).T
+        for s in range(t):
+            v, _ = pb.sur.at(xi_true, s, cells)
+            out[s] = v.reshape(ny, nx, 2)
+        return out
+    from swarm.pce.build import run_member
+
+    params = pb.priors_mean + pb.priors_std * xi_true
+    res = run_member(pb.scenario, params)
+    if res["vx"].shape != (t, ny, nx):
+        raise InputError(
+            f"the flood model gives {res['vx'].shape} velocity steps, the database {(t, ny, nx)}"
+        )
+    return np.stack([res["vx"], res["vy"]], axis=-1)
+
+
+def _one_seed(pb: _Problem, seed: int) -> dict[str, Any]:
+    cfg = pb.cfg
+    rng = np.random.default_rng([seed, 7])
+    xi_true = np.clip(rng.standard_normal(pb.sur.k), -2.5, 2.5)
+    truth = _truth(pb, xi_true)
+    out: dict[str, Any] = {"seed": seed, "xi_true": xi_true.tolist(), "methods": {}}
+    for m in cfg.methods:
+        run = _Run(pb, m, seed, truth)
+        pos = pb.starts.copy()
+        rows = []
+        for s in range(cfg.steps):
+            pos, met = run.step(pos, pb.first + s)
+            met["param_rmse"] = float(np.sqrt(np.mean((run.xi - xi_true) ** 2)))
+            rows.append(met)
+        out["methods"][m] = {
+            "per_step": rows,
+            "track": [t.tolist() for t in run.track],
+            "xi_hat": run.xi.tolist(),
+        }
+    return out
+
+
+def _database(cfg: SensingConfig, scenario: Any, workdir: Path, progress: bool) -> tuple[Any, dict]:
+    from swarm.pce.build import build_database
+    from swarm.pce.database import read_database
+
+    if cfg.database:
+        db = read_database(cfg.database)
+        return db, {"path": cfg.database, "built": False}
+    path = workdir / f"{scenario.name}-o{cfg.order}-m{cfg.members}.h5"
+    if path.exists():
+        try:
+            return read_database(path), {"path": str(path), "built": False, "reused": True}
+        except SwarmError:
+            path.unlink()
+    rep = build_database(
+        scenario, path, members=cfg.members, holdout=cfg.holdout, order=cfg.order, progress=progress
+    )
+    return read_database(path), {
+        "path": str(path),
+        "built": True,
+        "seconds": rep.total_s,
+        "holdout_rel_error": rep.holdout_rel_error,
+    }
+
+
+def run_experiment(
+    cfg: SensingConfig, *, progress: bool = True, workdir: str | Path | None = None
+) -> dict[str, Any]:
+    """Run every seed and method; return per-step medians and the per-seed records."""
+    from swarm.flood.scenario import load_scenario
+
+    cfg.check()
+    scenario = load_scenario(cfg.scenario)
+    tmp = None
+    if workdir is None:
+        tmp = tempfile.TemporaryDirectory(prefix="swarm-sensing-")
+        workdir = tmp.name
+    t0 = time.perf_counter()
+    try:
+        db, db_info = _database(cfg, scenario, Path(workdir), progress)
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+    sur = VelocitySurrogate(db)
+    t_steps, ny, nx = sur.shape
+    first = t_steps - cfg.steps if cfg.first_step is None else cfg.first_step
+    if first < 0 or first + cfg.steps > t_steps:
+        raise InputError(
+            f"{cfg.steps} steps from step {first} do not fit the database's {t_steps} steps "
+            f"(lower --steps or --first-step)"
+        )
+    if scenario.parameter_names != tuple(p.name for p in db.priors):
+        raise InputError(
+            f"database parameters {[p.name for p in db.priors]} are not the scenario's "
+            f"{list(scenario.parameter_names)}"
+        )
+    spacing = (abs(db.grid.dx_m), abs(db.grid.dy_m))
+    radius = reach_radius_m(cfg.speed_m_s, cfg.step_s, cfg.tau_s)
+    var = (sur._coef[1:, first] ** 2).sum(axis=(0, 2)).reshape(ny, nx)
+    if cfg.starts is not None:
+        starts = np.array(cfg.starts, dtype=np.int64)
+        if ((starts < 0) | (starts >= np.array([ny, nx]))).any():
+            raise InputError(f"--starts: a cell is outside the {ny}x{nx} map")
+    else:
+        starts = _default_starts(var, cfg.agents, radius, spacing)
+    prone = var > 0.01 * var.max() if var.max() > 0 else np.ones((ny, nx), dtype=bool)
+    depth_mean = (
+        db.coef["depth"][0, first + cfg.steps - 1].astype(np.float64)
+        if "depth" in db.coef
+        else np.zeros((ny, nx))
+    )
+    pb = _Problem(
+        cfg=cfg,
+        sur=sur,
+        scenario=scenario,
+        priors_mean=np.array([p.mean for p in db.priors]),
+        priors_std=np.array([p.std for p in db.priors]),
+        shape=(ny, nx),
+        spacing=spacing,
+        radius=radius,
+        first=first,
+        starts=starts,
+        lanes=_lanes(prone, cfg.agents, radius, spacing),
+        prone=prone,
+        depth_mean=depth_mean,
+    )
+    t1 = time.perf_counter()
+    from tqdm import tqdm
+
+    seeds = list(range(cfg.seeds))
+    with ThreadPoolExecutor(max_workers=max(1, cfg.workers)) as ex:
+        it = ex.map(lambda s: _one_seed(pb, s), seeds)
+        records = list(tqdm(it, total=len(seeds), desc="seeds", disable=not progress, unit="seed"))
+    t2 = time.perf_counter()
+    methods: dict[str, dict[str, list[float]]] = {}
+    for m in cfg.methods:
+        methods[m] = {}
+        for key in _METRICS:
+            arr = np.array([[r["methods"][m]["per_step"][s][key] for s in range(cfg.steps)]
+                            for r in records])  # fmt: skip
+            med = [float(np.nanmedian(col)) if np.isfinite(col).any() else None for col in arr.T]
+            methods[m][key] = med  # type: ignore[assignment]
+    final = {m: {key: methods[m][key][-1] for key in _METRICS} for m in cfg.methods}
+    ratios = {}
+    if "random" in cfg.methods:
+        rr = np.array([r["methods"]["random"]["per_step"][-1]["param_rmse"] for r in records])
+        for m in cfg.methods:
+            mm = np.array([r["methods"][m]["per_step"][-1]["param_rmse"] for r in records])
+            ratios[m] = float(np.median(rr) / np.median(mm)) if np.median(mm) > 0 else None
+    return {
+        "scenario": cfg.scenario,
+        "truth": cfg.truth,
+        "criterion": cfg.criterion,
+        "agents": cfg.agents,
+        "horizon": cfg.horizon,
+        "seeds": cfg.seeds,
+        "steps": cfg.steps,
+        "first_step": first,
+        "delta_m_s": cfg.delta_m_s,
+        "reach_radius_m": radius,
+        "starts": starts.tolist(),
+        "database": db_info,
+        "methods": methods,
+        "final": final,
+        "rmse_gain_vs_random": ratios,
+        "seconds": {"setup": t1 - t0, "runs": t2 - t1},
+        "records": records,
+        "_pb": pb,
+    }
+
+
+def markdown_table(res: dict[str, Any]) -> str:
+    """Final-step medians per method, and the per-step RMSE."""
+    lines = [
+        f"# sensing experiment: {res['scenario']}, truth={res['truth']}, "
+        f"{res['agents']} UAVs x {res['horizon']}-step horizon, {res['steps']} steps, "
+        f"{res['seeds']} seeds (medians)",
+        "",
+        "| method | paper criterion | param RMSE (prior SD) | interval width | trace cov | RMSE gain vs random |",
+        "|---|---|---|---|---|---|",
+    ]
+
+    def f(x: Any) -> str:
+        return "n/a" if x is None or not np.isfinite(x) else f"{x:.4g}"
+
+    for m, v in res["final"].items():
+        g = res["rmse_gain_vs_random"].get(m)
+        lines.append(
+            f"| {m} | {f(v['criterion'])} | {f(v['param_rmse'])} | {f(v['interval_width'])} "
+            f"| {f(v['a_opt'])} | {f(g)} |"
+        )
+    lines += ["", "param RMSE per step:", ""]
+    lines.append("| step | " + " | ".join(res["methods"]) + " |")
+    lines.append("|---|" + "---|" * len(res["methods"]))
+    for s in range(res["steps"]):
+        lines.append(
+            f"| {s + 1} | "
+            + " | ".join(f(res["methods"][m]["param_rmse"][s]) for m in res["methods"])
+            + " |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def write_figures(res: dict[str, Any], out: Path) -> list[str]:
+    """trajectories.png (seed 0 on the depth map, like Figs. 4-5) and uncertainty.png."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pb: _Problem = res["_pb"]
+    rec = res["records"][0]
+    methods = list(res["methods"])
+    fig, axes = plt.subplots(1, len(methods), figsize=(3.6 * len(methods), 3.4), squeeze=False)
+    hx, hy = pb.spacing
+    ny, nx = pb.shape
+    ext = (0, nx * hx, ny * hy, 0)
+    for ax, m in zip(axes[0], methods, strict=True):
+        ax.imshow(pb.depth_mean, cmap="Blues", extent=ext)
+        track = np.array(rec["methods"][m]["track"])  # (steps, j, 2)
+        for u in range(track.shape[1]):
+            pts = np.vstack([pb.starts[u][None], track[:, u]])
+            ax.plot((pts[:, 1] + 0.5) * hx, (pts[:, 0] + 0.5) * hy, "-o", ms=3, lw=1.2)
+        ax.set_title(m, fontsize=9)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.suptitle("drops of seed 0 on the mean depth at the last step", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out / "trajectories.png", dpi=110)
+    plt.close(fig)
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
+    steps = np.arange(1, res["steps"] + 1)
+    for ax, key, title in zip(
+        axes,
+        ("param_rmse", "interval_width", "criterion"),
+        ("parameter RMSE (prior SD)", "set-membership width (prior SD)", "paper criterion"),
+        strict=True,
+    ):
+        for m in methods:
+            vals = [np.nan if v is None else v for v in res["methods"][m][key]]
+            ax.plot(steps, vals, "-o", ms=3, label=m)
+        ax.set_yscale("log")
+        ax.set_xlabel("step")
+        ax.set_title(title, fontsize=9)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "uncertainty.png", dpi=110)
+    plt.close(fig)
+    return ["trajectories.png", "uncertainty.png"]
+
+
+def _starts_arg(text: str | None) -> tuple[tuple[int, int], ...] | None:
+    if not text:
+        return None
+    try:
+        pairs = [tuple(int(v) for v in p.split(",")) for p in text.split(";") if p.strip()]
+    except ValueError as exc:
+        raise InputError(f"--starts {text!r}: expected 'row,col;row,col'") from exc
+    if any(len(p) != 2 for p in pairs):
+        raise InputError(f"--starts {text!r}: expected 'row,col;row,col'")
+    return tuple((p[0], p[1]) for p in pairs)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The command's flags."""
+    p.add_argument("--scenario", default="canyon", help="bundled scenario name or TOML file")
+    p.add_argument("--agents", type=int, default=2)
+    p.add_argument("--horizon", type=int, default=2)
+    p.add_argument("--steps", type=int, default=10)
+    p.add_argument("--seeds", type=int, default=20)
+    p.add_argument("--truth", choices=("model", "pce"), default="model")
+    p.add_argument("--criterion", default="a_opt", help="a_opt (default), d_opt, e_opt or paper")
+    p.add_argument("--methods", nargs="+", default=list(METHODS))
+    p.add_argument("--order", type=int, default=2, help="PCE order of the database built")
+    p.add_argument("--members", type=int, default=40)
+    p.add_argument("--database", default=None, help="use this PCE database instead of building")
+    p.add_argument(
+        "--estimator",
+        choices=("pce", "model"),
+        default="pce",
+        help="pce: Gauss-Newton on the surrogate; model: then refine on the flood model itself",
+    )
+    p.add_argument("--delta", type=float, default=0.05, help="velocity error bound, m/s")
+    p.add_argument("--first-step", type=int, default=None)
+    p.add_argument("--starts", default=None, help="start cells 'row,col;row,col'")
+    p.add_argument("--min-separation", type=float, default=0.0, help="metres")
+    p.add_argument("--workers", type=int, default=2, help="seeds run in parallel threads")
+    p.add_argument("--out", default=None, help="folder for table.md, results.json and PNGs")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--no-progress", action="store_true")
+
+
+def run_cli(args: argparse.Namespace) -> dict[str, Any]:
+    """``swarm experiment sensing``."""
+    from swarm.cli import check_out_dir
+
+    out = check_out_dir(args.out) if args.out else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    cfg = SensingConfig(
+        scenario=args.scenario,
+        agents=args.agents,
+        horizon=args.horizon,
+        steps=args.steps,
+        seeds=args.seeds,
+        truth=args.truth,
+        criterion=args.criterion,
+        order=args.order,
+        members=args.members,
+        database=args.database,
+        delta_m_s=args.delta,
+        estimator=args.estimator,
+        first_step=args.first_step,
+        starts=_starts_arg(args.starts),
+        min_separation_m=args.min_separation,
+        methods=tuple(args.methods),
+        workers=args.workers,
+    )
+    progress = not args.no_progress and not args.json
+    res = run_experiment(cfg, progress=progress, workdir=out)
+    public = {k: v for k, v in res.items() if not k.startswith("_")}
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "table.md").write_text(markdown_table(res))
+        (out / "results.json").write_text(json.dumps(public, indent=2) + "\n")
+        public["figures"] = write_figures(res, out)
+    if not args.json:
+        print(markdown_table(res), end="")
+    public.pop("records", None) if args.json else None
+    return public
