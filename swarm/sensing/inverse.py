@@ -1,0 +1,159 @@
+"""The ground station's inverse model: flood parameters from drifter velocities, on the PCE.
+
+Observations are drifter velocity measurements ``y`` (vx, vy) in cells at
+database steps, each with an error bound ``delta`` per component (uniform
+errors: standard deviation delta / sqrt 3). The velocity PCE is nonlinear
+for order > 1, so the estimate is the maximum a posteriori one with the
+prior N(0, I) in normalised parameters, by Gauss-Newton: linearise at the
+current estimate (:class:`~swarm.sensing.model.VelocitySurrogate`), solve the
+weighted least squares with the prior (:func:`~swarm.sensing.estimate.least_squares`),
+repeat. A first-order PCE is linear: one iteration is exact.
+
+Each row's error variance is the instrument's plus the surrogate's own error
+in that cell and step (the database's hold-out maps), times
+``model_error_scale`` (0 leaves it out: a PCE that is the truth, in tests).
+
+The set-membership bounds use the model linearised at the estimate with the
+bounds delta + 3 sigma_model (:func:`~swarm.sensing.estimate.set_membership`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from swarm.errors import InputError
+from swarm.sensing.estimate import Estimate, MembershipBounds, least_squares, set_membership
+from swarm.sensing.model import VelocitySurrogate
+
+__all__ = ["Observations", "linearised", "map_estimate", "membership_bounds"]
+
+
+@dataclass(frozen=True)
+class Observations:
+    """Drifter velocity measurements.
+
+    Attributes
+    ----------
+    steps : ndarray (m,) int
+        Database step of each measurement.
+    cells : ndarray (m, 2) int
+        (row, col) of the drifter.
+    y : ndarray (m, 2)
+        Measured (vx, vy), m/s (vx east, vy south, like the flood model).
+    bound : ndarray (m, 2)
+        Error bound of each component, m/s, > 0.
+    """
+
+    steps: NDArray[np.int64]
+    cells: NDArray[np.int64]
+    y: NDArray[np.float64]
+    bound: NDArray[np.float64]
+
+    @classmethod
+    def build(
+        cls, steps: ArrayLike, cells: ArrayLike, y: ArrayLike, bound: ArrayLike
+    ) -> Observations:
+        """Validated observations; ``bound`` may be one value or (m,) or (m, 2)."""
+        st = np.asarray(steps, dtype=np.int64).reshape(-1)
+        m = st.shape[0]
+        c = np.asarray(cells, dtype=np.int64).reshape(m, 2) if m else np.zeros((0, 2), np.int64)
+        yy = np.asarray(y, dtype=np.float64).reshape(m, 2) if m else np.zeros((0, 2))
+        b = np.asarray(bound, dtype=np.float64)
+        b = np.broadcast_to(b.reshape(m, 1) if b.ndim == 1 else b, (m, 2)).copy()
+        if not (np.isfinite(yy).all() and np.isfinite(b).all()):
+            raise InputError("observations contain NaN or inf")
+        if (b <= 0).any():
+            raise InputError("measurement error bounds must be > 0")
+        return cls(steps=st, cells=c, y=yy, bound=b)
+
+    @property
+    def m(self) -> int:
+        """Number of measurements."""
+        return int(self.steps.shape[0])
+
+    def check(self, sur: VelocitySurrogate) -> None:
+        """Raise InputError when a measurement is outside the database's grid or steps."""
+        t, ny, nx = sur.shape
+        if self.m == 0:
+            return
+        if self.steps.min() < 0 or self.steps.max() >= t:
+            raise InputError(f"a measurement's step is outside the database's 0..{t - 1}")
+        r, c = self.cells[:, 0], self.cells[:, 1]
+        if r.min() < 0 or c.min() < 0 or r.max() >= ny or c.max() >= nx:
+            raise InputError(f"a measurement's cell is outside the {ny}x{nx} grid")
+
+
+def linearised(
+    sur: VelocitySurrogate, obs: Observations, xi: ArrayLike, *, model_error_scale: float = 1.0
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Rows A (2m, k), y - intercept (2m,) and surrogate sigma (2m,) at ``xi``.
+
+    Rows are ordered measurement by measurement, vx then vy.
+    """
+    x = np.asarray(xi, dtype=np.float64).reshape(-1)
+    k = sur.k
+    a = np.zeros((obs.m, 2, k))
+    r = np.zeros((obs.m, 2))
+    sm = np.zeros((obs.m, 2))
+    for t in np.unique(obs.steps):
+        idx = np.nonzero(obs.steps == t)[0]
+        v, jac = sur.at(x, int(t), obs.cells[idx])
+        a[idx] = jac
+        r[idx] = obs.y[idx] - (v - jac @ x)
+        if model_error_scale > 0:
+            sm[idx] = model_error_scale * sur.model_sigma(int(t), obs.cells[idx])[:, None]
+    return a.reshape(-1, k), r.reshape(-1), sm.reshape(-1)
+
+
+def map_estimate(
+    sur: VelocitySurrogate,
+    obs: Observations,
+    *,
+    model_error_scale: float = 1.0,
+    xi0: ArrayLike | None = None,
+    iterations: int = 4,
+    tol: float = 1e-4,
+    box: float = 4.0,
+) -> Estimate:
+    """Maximum a posteriori parameters (normalised) with their covariance (module docstring).
+
+    With no measurements it is the prior: xi = 0, cov = I.
+    """
+    obs.check(sur)
+    k = sur.k
+    if obs.m == 0:
+        return Estimate(xi=np.zeros(k), cov=np.eye(k), regularised=True, condition=float("inf"))
+    xi = np.zeros(k) if xi0 is None else np.asarray(xi0, dtype=np.float64).reshape(k).copy()
+    sn = (obs.bound / np.sqrt(3.0)).reshape(-1)
+    n_iter = 1 if int(sur.indices.max()) <= 1 else max(1, iterations)
+    est: Estimate | None = None
+    for _ in range(n_iter):
+        a, r, sm = linearised(sur, obs, xi, model_error_scale=model_error_scale)
+        est = least_squares(a, r, np.sqrt(sn * sn + sm * sm), prior=True)
+        new = np.clip(est.xi, -box, box)
+        moved = float(np.linalg.norm(new - xi))
+        xi = new
+        if moved < tol:
+            break
+    assert est is not None
+    return Estimate(xi=xi, cov=est.cov, regularised=est.regularised, condition=est.condition)
+
+
+def membership_bounds(
+    sur: VelocitySurrogate,
+    obs: Observations,
+    xi: ArrayLike,
+    *,
+    model_error_scale: float = 1.0,
+    box: float = 4.0,
+) -> MembershipBounds:
+    """Set-membership interval of each parameter, on the model linearised at ``xi``."""
+    obs.check(sur)
+    k = sur.k
+    if obs.m == 0:
+        return MembershipBounds(lower=-box * np.ones(k), upper=box * np.ones(k), inflation=1.0)
+    a, r, sm = linearised(sur, obs, xi, model_error_scale=model_error_scale)
+    return set_membership(a, r, obs.bound.reshape(-1) + 3.0 * sm, box=box)
