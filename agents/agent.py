@@ -1,0 +1,470 @@
+"""The UAV agent: plan the swarm's drops locally, drop, measure, and never lose a measurement.
+
+:class:`Agent` runs over any :class:`~swarm.bus.node.Transport` with a durable
+:class:`~agents.outbox.Outbox` and a sensor backend (:class:`SimSensor` in
+simulation: the flood model at hidden parameters).
+
+Joint planning without a central planner
+    At each planning step every agent solves the same joint problem from the
+    state the swarm shares: the team (itself and every peer whose state it
+    heard within ``peer_timeout_s``, sorted by id), each member's position
+    (its last drop cell, from the drop events every agent publishes, else its
+    start cell), and the latest flood estimate (its version, parameters and
+    covariance, which hold every past measurement). The planner
+    (:func:`swarm.sensing.select.plan_drops`) is deterministic, so agents with
+    the same view choose the same plan; each flies its own row. A peer that
+    went silent is dropped from the team and planned around; the separation
+    rule keeps two agents out of one cell.
+
+Store-and-forward
+    A drop or measurement goes into the outbox (fsynced) before it is sent.
+    It is re-sent with backoff, with a fresh sequence number (the bus drops
+    repeats of one (source, sequence)), until the ground acknowledges its id;
+    the ground's store is idempotent by id, so after an outage everything
+    arrives exactly once. The outbox and a small progress file survive a
+    crash: an agent restarted with the same id resumes at the next step and
+    re-sends what was not acknowledged.
+
+Without the ground
+    The agent keeps planning on its latest estimate and database; its
+    measurements wait in the outbox, and reach the ground through a peer
+    when the bus relays them (every node is a router).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import os
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.outbox import Outbox
+from swarm.bus.keys import (
+    ack_key,
+    agents_selector,
+    database_key,
+    drop_key,
+    estimate_key,
+    measurement_key,
+    plan_key,
+    state_key,
+)
+from swarm.bus.node import SequenceCounter, Subscription, Transport, fetch_database
+from swarm.errors import InputError, SwarmError
+from swarm.messages import (
+    Ack,
+    AgentState,
+    DatabaseAnnounce,
+    DropEvent,
+    FloodEstimate,
+    Measurement,
+    Message,
+    PlanIntent,
+    decode,
+    encode,
+)
+from swarm.pce.database import CoefficientDatabase, read_database
+from swarm.sensing.model import VelocitySurrogate
+from swarm.sensing.reachable import reach_radius_m
+from swarm.sensing.select import plan_drops
+
+__all__ = ["Agent", "AgentConfig", "Sensor", "SimSensor"]
+
+log = logging.getLogger(__name__)
+
+
+class Sensor(Protocol):
+    """What the agent measures a drifter with."""
+
+    def measure(self, step: int, cell: tuple[int, int]) -> tuple[tuple[float, float], float]:
+        """((vx, vy) m/s, error bound m/s) of a drifter in ``cell`` at database ``step``."""
+        ...
+
+
+class SimSensor:
+    """The simulated world's drifters: the flood model at hidden parameters, plus bounded noise.
+
+    ``xi_true`` are the hidden normalised parameters; the truth is one run of
+    the scenario's flood model there.
+    """
+
+    def __init__(
+        self, scenario: str, xi_true: NDArray[np.float64], *, delta_m_s: float = 0.05, seed: int = 0
+    ) -> None:
+        from swarm.flood.scenario import load_scenario
+        from swarm.pce.build import run_member
+
+        sc = load_scenario(scenario)
+        mean = np.array([p.mean for p in sc.priors])
+        std = np.array([p.std for p in sc.priors])
+        res = run_member(sc, mean + std * np.asarray(xi_true, dtype=np.float64))
+        self.truth = np.stack([res["vx"], res["vy"]], axis=-1)
+        self.delta = float(delta_m_s)
+        self.rng = np.random.default_rng(seed)
+
+    def measure(self, step: int, cell: tuple[int, int]) -> tuple[tuple[float, float], float]:
+        v = self.truth[step, cell[0], cell[1]] + self.rng.uniform(-self.delta, self.delta, 2)
+        return (float(v[0]), float(v[1])), self.delta
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """Settings of one agent.
+
+    Attributes
+    ----------
+    agent_id : str
+    start_cell : (row, col)
+        Where the UAV starts on the database's grid.
+    data_dir : Path
+        Holds ``outbox.sqlite``, ``progress.json`` and the fetched database.
+    epoch : float
+        Wall time (unix s) at which planning step 0 starts.
+    time_scale : float
+        Mission seconds per wall second (1 on a real UAV, > 1 in simulation).
+    first_step, steps : int
+        Database step of planning step 0, and the number of steps flown.
+    """
+
+    agent_id: str
+    start_cell: tuple[int, int]
+    data_dir: Path
+    epoch: float
+    time_scale: float = 1.0
+    first_step: int = 10
+    steps: int = 10
+    speed_m_s: float = 10.0
+    step_s: float = 90.0
+    tau_s: float = 60.0
+    horizon: int = 2
+    criterion: str = "a_opt"
+    min_separation_m: float = 0.0
+    state_hz: float = 2.0
+    peer_timeout_s: float = 3.0
+    ground_id: str = "ground"
+
+    def check(self) -> None:
+        """InputError naming the first bad setting."""
+        if self.time_scale <= 0 or self.state_hz <= 0 or self.peer_timeout_s <= 0:
+            raise InputError("time_scale, state_hz and peer_timeout_s must be > 0")
+        if self.steps < 1 or self.horizon < 1 or self.first_step < 0:
+            raise InputError("steps and horizon must be >= 1 and first_step >= 0")
+        reach_radius_m(self.speed_m_s, self.step_s, self.tau_s)
+
+
+class Agent:
+    """One UAV's process logic (module docstring)."""
+
+    def __init__(
+        self,
+        transport: Transport,
+        cfg: AgentConfig,
+        sensor: Sensor,
+        *,
+        clock: Callable[[], float] = time.time,
+    ) -> None:
+        cfg.check()
+        self.cfg = cfg
+        self.t = transport
+        self.mission = transport.mission
+        self.sensor = sensor
+        self.clock = clock
+        self.id = cfg.agent_id
+        cfg.data_dir.mkdir(parents=True, exist_ok=True)
+        self.outbox = Outbox(cfg.data_dir / "outbox.sqlite", owner=self.id, clock=clock)
+        self._seq = SequenceCounter()
+        self._lock = threading.Lock()
+        self._subs: list[Subscription] = []
+        self.db: CoefficientDatabase | None = None
+        self.sur: VelocitySurrogate | None = None
+        self.db_sha = ""
+        self.estimate: FloodEstimate | None = None
+        self.peers: dict[str, tuple[AgentState, float]] = {}
+        self.drops: dict[str, dict[int, tuple[int, int]]] = {}  # id -> {database step: cell}
+        self.origins: dict[str, tuple[int, int]] = {}  # where peers were before their first drop
+        self.estimates: list[FloodEstimate] = []  # the latest few, by version
+        self.cell: tuple[int, int] = (int(cfg.start_cell[0]), int(cfg.start_cell[1]))
+        self.done_step = -1
+        self._last_state = -np.inf
+        self.events: list[str] = []
+        #: (step, team, joint plan (j, h, 2)) of every step flown by this process
+        self.plans: list[tuple[int, list[str], NDArray[np.int64]]] = []
+        self._load_progress()
+
+    # ------------------------------------------------------------------ persistence
+    def _progress_path(self) -> Path:
+        return self.cfg.data_dir / "progress.json"
+
+    def _load_progress(self) -> None:
+        p = self._progress_path()
+        if p.exists():
+            try:
+                d = json.loads(p.read_text())
+                self.done_step = int(d["done_step"])
+                self.cell = (int(d["cell"][0]), int(d["cell"][1]))
+            except (ValueError, KeyError, TypeError) as exc:
+                raise InputError(f"{p}: not an agent progress file ({exc})") from exc
+
+    def _save_progress(self) -> None:
+        p = self._progress_path()
+        tmp = p.with_suffix(".tmp")
+        tmp.write_text(json.dumps({"done_step": self.done_step, "cell": list(self.cell)}))
+        with open(tmp, "rb") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, p)
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self) -> None:
+        """Subscribe to the swarm and the ground; re-send what is still unacknowledged."""
+        m = self.mission
+        sub = self.t.subscribe
+        self._subs += [
+            sub(estimate_key(m), self._on_estimate),
+            sub(database_key(m), self._on_announce),
+            sub(ack_key(m, self.id), self._on_ack),
+            sub(agents_selector(m, "state"), self._on_state, reliable=False),
+            sub(agents_selector(m, "drop"), self._on_drop),
+        ]
+        self.outbox.retry_now()
+
+    def close(self) -> None:
+        """Stop receiving and close the outbox."""
+        for s in self._subs:
+            s.close()
+        self._subs.clear()
+        self.outbox.close()
+
+    def run(self, stop: threading.Event, *, poll_s: float = 0.02) -> None:
+        """Call :meth:`tick` until ``stop`` is set or the mission is flown and acknowledged."""
+        while not stop.wait(poll_s):
+            self.tick()
+            if self.finished():
+                break
+
+    def finished(self) -> bool:
+        """Every step flown and every event acknowledged."""
+        return self.done_step >= self.cfg.steps - 1 and self.outbox.depth() == 0
+
+    # ------------------------------------------------------------------ handlers
+    def _on_estimate(self, key: str, msg: Message) -> None:
+        if isinstance(msg, FloodEstimate):
+            with self._lock:
+                if self.estimate is None or msg.version > self.estimate.version:
+                    self.estimate = msg
+                if all(e.version != msg.version for e in self.estimates):
+                    self.estimates = sorted([*self.estimates, msg], key=lambda e: e.version)[-8:]
+
+    def _on_announce(self, key: str, msg: Message) -> None:
+        if not isinstance(msg, DatabaseAnnounce) or msg.sha256 == self.db_sha:
+            return
+        path = self.cfg.data_dir / f"pce-{msg.sha256[:16]}.h5"
+        try:
+            if not path.exists():
+                data = fetch_database(self.t, msg)
+                tmp = path.with_suffix(".tmp")
+                tmp.write_bytes(data)
+                os.replace(tmp, path)
+            db = read_database(path)
+        except SwarmError as exc:
+            log.warning("agent %s: database %s not usable: %s", self.id, msg.sha256[:12], exc)
+            return
+        with self._lock:
+            self.db, self.sur, self.db_sha = db, VelocitySurrogate(db), msg.sha256
+        self.events.append(f"database {msg.sha256[:12]}")
+
+    def _on_ack(self, key: str, msg: Message) -> None:
+        if isinstance(msg, Ack) and msg.agent == self.id:
+            self.outbox.ack(msg.ids, kind=msg.kind)
+
+    def _on_state(self, key: str, msg: Message) -> None:
+        if isinstance(msg, AgentState) and msg.agent != self.id:
+            with self._lock:
+                self.peers[msg.agent] = (msg, self.clock())
+                if msg.mode == "idle":
+                    hx, hy = self._spacing()
+                    self.origins[msg.agent] = (int(msg.y_m // hy), int(msg.x_m // hx))
+
+    def _on_drop(self, key: str, msg: Message) -> None:
+        if isinstance(msg, DropEvent):
+            with self._lock:
+                self.drops.setdefault(msg.agent, {})[msg.step] = msg.cell
+
+    # ------------------------------------------------------------------ the loop
+    def mission_step(self, now: float | None = None) -> int:
+        """Planning step at ``now`` (negative before the epoch)."""
+        t = self.clock() if now is None else now
+        return int(np.floor((t - self.cfg.epoch) * self.cfg.time_scale / self.cfg.step_s))
+
+    def tick(self) -> None:
+        """Publish state when due, re-send due events, fly the next step when it starts."""
+        now = self.clock()
+        if now - self._last_state >= 1.0 / self.cfg.state_hz:
+            self._last_state = now
+            self.publish_state()
+        for item in self.outbox.due(now, limit=50):
+            self._resend(item.kind, item.payload, now)
+        s = self.mission_step(now)
+        if self.done_step < s < self.cfg.steps:
+            self.fly_step(s)
+
+    def _resend(self, kind: str, payload: bytes, now: float) -> None:
+        msg = decode(payload)
+        fresh = dataclasses.replace(msg, seq=self._seq(), time=now)
+        key = (drop_key if kind == "drop" else measurement_key)(self.mission, self.id)
+        self.t.publish_reliable(key, fresh)
+        self.outbox.mark_sent([self._msg_id(msg)], now, kind=kind)
+
+    @staticmethod
+    def _msg_id(msg: Message) -> str:
+        if isinstance(msg, DropEvent):
+            return msg.drop_id
+        if isinstance(msg, Measurement):
+            return msg.measurement_id
+        raise InputError(f"not an outbox message: {type(msg).__name__}")
+
+    def publish_state(self) -> None:
+        """The agent's state on ``agent/<id>/state`` (best effort)."""
+        hx, hy = self._spacing()
+        link = self.t.link_state(self.cfg.ground_id)
+        st = AgentState(
+            src=self.id, seq=self._seq(), time=self.clock(), mission=self.mission,
+            agent=self.id, x_m=(self.cell[1] + 0.5) * hx, y_m=(self.cell[0] + 0.5) * hy,
+            alt_m=50.0, vx_mps=0.0, vy_mps=0.0, battery=1.0,
+            mode="measure" if self.done_step >= 0 else "idle", link=link,
+            estimate_version=self.estimate.version if self.estimate else 0,
+            queue_depth=self.outbox.depth(), plan_step=max(self.done_step, 0),
+        )  # fmt: skip
+        self.t.publish(state_key(self.mission, self.id), st)
+
+    def _spacing(self) -> tuple[float, float]:
+        if self.db is None:
+            return (1.0, 1.0)
+        return (abs(self.db.grid.dx_m), abs(self.db.grid.dy_m))
+
+    # ------------------------------------------------------------------ planning
+    def team(self) -> list[str]:
+        """Ids planned together: this agent and every peer heard within the timeout."""
+        now = self.clock()
+        with self._lock:
+            live = [a for a, (_, at) in self.peers.items() if now - at <= self.cfg.peer_timeout_s]
+        return sorted({self.id, *live})
+
+    def _position(self, agent: str, t: int) -> tuple[int, int]:
+        """Where ``agent`` is when database step ``t`` is planned: its last drop before it."""
+        with self._lock:
+            earlier = {s: c for s, c in self.drops.get(agent, {}).items() if s < t}
+            if earlier:
+                return earlier[max(earlier)]
+            if agent == self.id:
+                return self.cell
+            if agent in self.origins:
+                return self.origins[agent]
+            st = self.peers[agent][0]
+        hx, hy = self._spacing()
+        return (int(st.y_m // hy), int(st.x_m // hx))
+
+    def _estimate_for(self, step: int) -> FloodEstimate | None:
+        """The newest estimate published before planning step ``step`` began.
+
+        Every agent picks the same one, whatever the order in which the
+        step's own measurements and estimates reach it (clocks are assumed
+        synchronised to well under a step).
+        """
+        start = self.cfg.epoch + step * self.cfg.step_s / self.cfg.time_scale
+        with self._lock:
+            before = [e for e in self.estimates if e.time < start]
+            return before[-1] if before else None
+
+    def plan(self, step: int) -> tuple[tuple[int, int], list[str], NDArray[np.int64]]:
+        """(my drop cell, team, the team's plan (j, h, 2)) for planning step ``step``."""
+        team = self.team()
+        t = self.cfg.first_step + step
+        starts = np.array([self._position(a, t) for a in team], dtype=np.int64)
+        with self._lock:
+            sur, db = self.sur, self.db
+        est = self._estimate_for(step)
+        if sur is None or db is None:
+            # no database yet: measure where we are (still informative, never idle)
+            return self.cell, team, starts[:, None, :]
+        h = max(1, min(self.cfg.horizon, sur.shape[0] - t))
+        xi = np.zeros(sur.k)
+        info = np.eye(sur.k)
+        if est is not None and est.database_sha256 == self.db_sha:
+            xi = np.asarray(est.xi, dtype=np.float64)
+            info = np.linalg.inv(np.asarray(est.cov, dtype=np.float64))
+            info = 0.5 * (info + info.T)
+        delta = 0.05
+        sn = delta / np.sqrt(3.0)
+
+        def rows(st: int, cells: NDArray[np.int64]) -> NDArray[np.float64]:
+            _, jac = sur.at(xi, st, cells)
+            sm = sur.model_sigma(st, cells)
+            return jac * (sn / np.sqrt(sn * sn + sm * sm))[:, None, None]
+
+        plan = plan_drops(
+            rows, starts, horizon=h, first_step=t,
+            radius_m=reach_radius_m(self.cfg.speed_m_s, self.cfg.step_s, self.cfg.tau_s),
+            spacing=self._spacing(), shape=(sur.shape[1], sur.shape[2]), k=sur.k,
+            prior_info=info, sigma_e=sn, delta=delta, criterion=self.cfg.criterion,
+            min_separation_m=self.cfg.min_separation_m,
+        )  # fmt: skip
+        me = team.index(self.id)
+        c = plan.cells[me, 0]
+        return (int(c[0]), int(c[1])), team, plan.cells
+
+    def fly_step(self, step: int) -> None:
+        """Plan, announce the intent, drop, measure; events go through the outbox."""
+        cell, team, cells = self.plan(step)
+        t = self.cfg.first_step + step
+        now = self.clock()
+        m = self.mission
+        hx, hy = self._spacing()
+        intent = PlanIntent(
+            src=self.id, seq=self._seq(), time=now, mission=m, agent=self.id,
+            estimate_version=self.estimate.version if self.estimate else 0,
+            first_step=t, cells=cells[team.index(self.id)],
+            drop_times=np.asarray(
+                self.cfg.epoch
+                + (step + np.arange(cells.shape[1])) * self.cfg.step_s / self.cfg.time_scale,
+                dtype=np.float64,
+            ),
+        )  # fmt: skip
+        self.t.publish(plan_key(m, self.id), intent)
+        x, y = (cell[1] + 0.5) * hx, (cell[0] + 0.5) * hy
+        drop = DropEvent(
+            src=self.id, seq=self._seq(), time=now, mission=m,
+            drop_id=f"{self.id}-d{step}", drifter_id=f"{self.id}-s{step}", agent=self.id,
+            step=t, x_m=x, y_m=y, cell=cell, dropped_at=now,
+        )  # fmt: skip
+        v, bound = self.sensor.measure(t, cell)
+        meas = Measurement(
+            src=self.id, seq=self._seq(), time=now, mission=m,
+            measurement_id=f"{self.id}-m{step}", drop_id=drop.drop_id,
+            drifter_id=drop.drifter_id, agent=self.id, step=t, cell=cell, x_m=x, y_m=y,
+            velocity=v, error_bound=(bound, bound), measured_at=now,
+        )  # fmt: skip
+        for kind, msg, mid in (
+            ("drop", drop, drop.drop_id),
+            ("measurement", meas, meas.measurement_id),
+        ):
+            self.outbox.put(mid, kind, encode(msg), at=now)  # durable before it is sent
+            key = (drop_key if kind == "drop" else measurement_key)(m, self.id)
+            self.t.publish_reliable(key, msg)
+            self.outbox.mark_sent([mid], now, kind=kind)
+        self.cell = cell
+        with self._lock:
+            self.drops.setdefault(self.id, {})[t] = cell
+        self.done_step = step
+        self._save_progress()
+        self.plans.append((step, team, np.asarray(cells).copy()))
+        self.events.append(f"step {step}: team {team}, drop {cell}")
+        log.info("agent %s: step %d, team %s, drop at %s, v = %s", self.id, step, team, cell, v)

@@ -1,0 +1,291 @@
+"""The ground station's service: database out, measurements in, estimates out.
+
+:class:`GroundStation` runs over any :class:`~swarm.bus.node.Transport` (Zenoh
+in the process, the in-memory bus in unit tests) and any
+:class:`~ground_station.store.MissionStore`:
+
+1. On :meth:`~GroundStation.start` it reads the PCE database and verifies it.
+   It serves the file in chunks from a queryable and announces it on
+   ``ground/pce``, reliably, so a late joiner gets the announcement from the
+   cache. Then it reloads every stored measurement (a restart resumes where
+   it stopped) and publishes the current estimate.
+2. Drops and measurements arrive on ``agent/*/drop`` and
+   ``agent/*/measurement``. Each one is written to the store **before** it
+   is acknowledged on ``ground/ack/<agent>``. A re-sent message (the agent
+   did not see the ack) is a duplicate: acknowledged again, counted once.
+3. :meth:`~GroundStation.tick` re-estimates when new measurements arrived
+   and at least ``estimate_period_s`` has passed since the last estimate:
+   the MAP estimate on the PCE (:func:`swarm.sensing.inverse.map_estimate`),
+   the set-membership bounds, and the flood predicted at the estimate
+   (depth, velocity and flooded mask for every step of the database). The
+   estimate is stored, then published with a new version.
+
+Handlers run in the bus's threads; one lock guards the service's state.
+A handler's failure is logged and counted by the bus, never fatal.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ground_station.store import MissionStore
+from swarm.bus.keys import ack_key, agents_selector, database_key, estimate_key
+from swarm.bus.node import SequenceCounter, Subscription, Transport, database_chunks, serve_database
+from swarm.errors import InputError
+from swarm.messages import Ack, DropEvent, FloodEstimate, Measurement, Message
+from swarm.pce.database import CoefficientDatabase, file_sha256, read_database
+from swarm.sensing.inverse import Observations, map_estimate, membership_bounds
+from swarm.sensing.model import VelocitySurrogate
+
+__all__ = ["GroundConfig", "GroundStation"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class GroundConfig:
+    """Settings of the ground service.
+
+    Attributes
+    ----------
+    estimate_period_s : float
+        Least wall time between two estimates, s (measurements in between are
+        batched into the next one).
+    model_error_scale : float
+        Factor on the surrogate's per-cell error in the estimator.
+    flood_threshold_m : float
+        Depth above which a cell counts as flooded in the published mask.
+    database_version : int
+        Version announced with the database (>= 1).
+    """
+
+    estimate_period_s: float = 1.0
+    model_error_scale: float = 1.0
+    flood_threshold_m: float = 0.05
+    database_version: int = 1
+
+    def check(self) -> None:
+        """InputError naming the first bad setting."""
+        if not self.estimate_period_s >= 0:
+            raise InputError(f"estimate_period_s must be >= 0, got {self.estimate_period_s}")
+        if not self.model_error_scale >= 0:
+            raise InputError(f"model_error_scale must be >= 0, got {self.model_error_scale}")
+        if self.database_version < 1:
+            raise InputError(f"database_version must be >= 1, got {self.database_version}")
+
+
+class GroundStation:
+    """The ground's service over a transport and a store (module docstring)."""
+
+    def __init__(
+        self,
+        transport: Transport,
+        store: MissionStore,
+        database: str | Path,
+        cfg: GroundConfig | None = None,
+        *,
+        clock: Callable[[], float] = time.time,
+    ) -> None:
+        self.cfg = cfg or GroundConfig()
+        self.cfg.check()
+        self.transport = transport
+        self.store = store
+        self.mission = transport.mission
+        self.clock = clock
+        self.db_path = Path(database)
+        self.db: CoefficientDatabase = read_database(self.db_path)
+        self.db_sha = file_sha256(self.db_path)
+        self.sur = VelocitySurrogate(self.db)
+        self._seq = SequenceCounter()
+        self._lock = threading.Lock()
+        self._obs: dict[str, tuple[int, tuple[int, int], tuple[float, float], tuple[float, float]]]
+        self._obs = {}
+        self._dirty = False
+        self._last_estimate = -np.inf
+        self.version = 0
+        self.estimate: FloodEstimate | None = None
+        self.rejected = 0
+        self._subs: list[Subscription] = []
+        self._depth_pce = self.db.pce("depth") if "depth" in self.db.coef else None
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self) -> None:
+        """Serve and announce the database, reload the store, publish the estimate."""
+        data = self.db_path.read_bytes()
+        announce, chunks = database_chunks(
+            data,
+            src=self.transport.node_id,
+            mission=self.mission,
+            version=self.cfg.database_version,
+            seq=self._seq,
+            now=self.clock,
+        )
+        self._subs.append(serve_database(self.transport, chunks))
+        self.transport.publish_reliable(database_key(self.mission), announce)
+        latest = self.store.latest_estimate(self.mission)
+        if latest is not None:
+            self.version = latest.version
+        for rec in self.store.measurements(self.mission):
+            self._remember(rec.message)
+        self._subs.append(
+            self.transport.subscribe(agents_selector(self.mission, "drop"), self._on_message)
+        )
+        self._subs.append(
+            self.transport.subscribe(agents_selector(self.mission, "measurement"), self._on_message)
+        )
+        log.info(
+            "ground: database %s (%d bytes, %d chunks), %d stored measurements, estimate v%d",
+            self.db_sha[:12],
+            len(data),
+            len(chunks),
+            len(self._obs),
+            self.version,
+        )
+        self.publish_estimate()
+
+    def close(self) -> None:
+        """Stop receiving (the transport and the store belong to the caller)."""
+        for s in self._subs:
+            s.close()
+        self._subs.clear()
+
+    def run(self, stop: threading.Event, *, poll_s: float = 0.05) -> None:
+        """Call :meth:`tick` until ``stop`` is set."""
+        while not stop.wait(poll_s):
+            self.tick()
+
+    # ------------------------------------------------------------------ ingest
+    def _remember(self, msg: Measurement) -> bool:
+        """Add a measurement to the estimator's set; False if outside the database."""
+        t, ny, nx = self.sur.shape
+        r, c = msg.cell
+        if not (0 <= msg.step < t and 0 <= r < ny and 0 <= c < nx):
+            return False
+        self._obs[msg.measurement_id] = (msg.step, msg.cell, msg.velocity, msg.error_bound)
+        return True
+
+    def _on_message(self, key: str, msg: Message) -> None:
+        if isinstance(msg, DropEvent):
+            self.store.add_drop(msg)
+            self._ack(msg.agent, "drop", msg.drop_id)
+        elif isinstance(msg, Measurement):
+            self.store.add_measurement(msg)  # on disk before the ack
+            with self._lock:
+                if msg.measurement_id not in self._obs:
+                    if self._remember(msg):
+                        self._dirty = True
+                    else:
+                        self.rejected += 1
+                        log.warning(
+                            "ground: measurement %s at step %d cell %s is outside the database;"
+                            " stored, not used",
+                            msg.measurement_id,
+                            msg.step,
+                            msg.cell,
+                        )
+            self._ack(msg.agent, "measurement", msg.measurement_id)
+
+    def _ack(self, agent: str, kind: str, msg_id: str) -> None:
+        ack = Ack(
+            src=self.transport.node_id,
+            seq=self._seq(),
+            time=self.clock(),
+            mission=self.mission,
+            agent=agent,
+            kind=kind,
+            ids=(msg_id,),
+        )
+        self.transport.publish_reliable(ack_key(self.mission, agent), ack)
+
+    # ------------------------------------------------------------------ estimate
+    def tick(self) -> bool:
+        """Re-estimate and publish if due; True when a new estimate went out."""
+        with self._lock:
+            due = self._dirty and self.clock() - self._last_estimate >= self.cfg.estimate_period_s
+        if not due:
+            return False
+        self.publish_estimate()
+        return True
+
+    def observations(self) -> Observations:
+        """Every measurement the estimator uses."""
+        with self._lock:
+            items = list(self._obs.values())
+        if not items:
+            return Observations.build([], [], [], 1.0)
+        return Observations.build(
+            [i[0] for i in items],
+            [i[1] for i in items],
+            [i[2] for i in items],
+            np.array([i[3] for i in items]),
+        )
+
+    def compute_estimate(self) -> dict[str, Any]:
+        """Fields of the next :class:`FloodEstimate` (without the header)."""
+        obs = self.observations()
+        prev = self.estimate.xi if self.estimate is not None else None
+        est = map_estimate(self.sur, obs, model_error_scale=self.cfg.model_error_scale, xi0=prev)
+        bounds = membership_bounds(
+            self.sur, obs, est.xi, model_error_scale=self.cfg.model_error_scale
+        )
+        t, ny, nx = self.sur.shape
+        cells = np.indices((ny, nx)).reshape(2, -1).T
+        vel = np.empty((t, ny, nx, 2), dtype=np.float32)
+        for s in range(t):
+            v, _ = self.sur.at(est.xi, s, cells)
+            vel[s] = v.reshape(ny, nx, 2)
+        if self._depth_pce is not None:
+            depth = np.maximum(self._depth_pce.evaluate(est.xi), 0.0).astype(np.float32)
+        else:
+            depth = np.zeros((t, ny, nx), dtype=np.float32)
+        mean = np.array([p.mean for p in self.db.priors])
+        std = np.array([p.std for p in self.db.priors])
+        return {
+            "database_sha256": self.db_sha,
+            "param_names": tuple(p.name for p in self.db.priors),
+            "xi": est.xi,
+            "cov": 0.5 * (est.cov + est.cov.T),
+            "lower": bounds.lower,
+            "upper": bounds.upper,
+            "first_step": 0,
+            "depth": depth,
+            "velocity": vel,
+            "flooded": depth > self.cfg.flood_threshold_m,
+            "n_measurements": obs.m,
+            "physical_mean": mean + std * est.xi,
+            "physical_std": std * np.sqrt(np.clip(np.diag(est.cov), 0.0, None)),
+        }
+
+    def publish_estimate(self) -> FloodEstimate:
+        """Estimate now, store it, publish it (a new version)."""
+        with self._lock:
+            self._dirty = False
+            self._last_estimate = self.clock()
+        fields = self.compute_estimate()
+        self.version += 1
+        msg = FloodEstimate(
+            src=self.transport.node_id,
+            seq=self._seq(),
+            time=self.clock(),
+            mission=self.mission,
+            version=self.version,
+            **fields,
+        )
+        self.store.add_estimate(msg)
+        self.estimate = msg
+        self.transport.publish_reliable(estimate_key(self.mission), msg)
+        log.info(
+            "ground: estimate v%d from %d measurements: xi = %s",
+            self.version,
+            msg.n_measurements,
+            np.round(msg.xi, 3).tolist(),
+        )
+        return msg

@@ -1,0 +1,124 @@
+"""The agent over the in-memory bus with a real ground service: planning, outages, restarts."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.agent import Agent, AgentConfig, SimSensor
+from ground_station.service import GroundConfig, GroundStation
+from ground_station.store import SQLiteStore
+from swarm.bus.memory import MemoryBus
+from swarm.flood.scenario import load_scenario
+from swarm.pce.build import build_database
+
+MISSION = "m1"
+
+
+class Clock:
+    def __init__(self, t: float = 1000.0) -> None:
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
+
+
+@pytest.fixture(scope="module")
+def database(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("db") / "canyon.h5"
+    build_database(load_scenario("canyon"), path, members=20, holdout=5, order=1, progress=False)
+    return path
+
+
+def _mission(tmp: Path, database: Path, clock: Clock, ids: list[str]):
+    bus = MemoryBus()
+    store = SQLiteStore(tmp / "ground.sqlite", MISSION)
+    ground = GroundStation(
+        bus.transport("ground", mission=MISSION, role="ground"), store, database,
+        GroundConfig(estimate_period_s=0.0), clock=clock,
+    )  # fmt: skip
+    ground.start()
+    sensor = SimSensor("canyon", np.array([0.5, -0.3, 0.2, 1.0]), seed=1)
+    starts = {"uav1": (20, 10), "uav2": (25, 30), "uav3": (30, 40)}
+    agents = {}
+    for a in ids:
+        cfg = AgentConfig(
+            agent_id=a, start_cell=starts[a], data_dir=tmp / a, epoch=clock.t + 1.0,
+            time_scale=90.0, steps=4, peer_timeout_s=1.2,
+        )  # fmt: skip
+        agents[a] = Agent(bus.transport(a, mission=MISSION), cfg, sensor, clock=clock)
+        agents[a].start()
+    return bus, store, ground, agents
+
+
+def _advance(clock: Clock, ground: GroundStation, agents: dict[str, Agent], until: float) -> None:
+    while clock.t < until:
+        clock.t += 0.25
+        for a in agents.values():
+            a.tick()
+        ground.tick()
+
+
+def test_agents_plan_the_same_joint_plan_and_everything_lands_once(
+    tmp_path: Path, database: Path
+) -> None:
+    clock = Clock()
+    _bus, store, ground, agents = _mission(tmp_path, database, clock, ["uav1", "uav2"])
+    for a in agents.values():
+        assert a.db is not None and a.estimate is not None  # fetched and verified on start
+    _advance(clock, ground, agents, clock.t + 6.0)  # steps 0..3 at 1 s each, plus slack
+    counts = store.counts(MISSION)
+    assert counts.measurements == 8 and counts.drops == 8
+    assert all(a.finished() for a in agents.values())
+    assert ground.version >= 2 and ground.estimate is not None
+    assert ground.estimate.n_measurements == 8
+    # every step, both agents computed the same joint plan (same team, same cells)
+    p1, p2 = agents["uav1"].plans, agents["uav2"].plans
+    assert len(p1) == len(p2) == 4
+    for (s1, team1, c1), (s2, team2, c2) in zip(p1, p2, strict=True):
+        assert s1 == s2 and team1 == team2 == ["uav1", "uav2"]
+        assert np.array_equal(c1, c2)
+    cells = {(m.message.step, m.message.agent): m.message.cell for m in store.measurements(MISSION)}
+    for t in {s for s, _ in cells}:
+        assert cells[(t, "uav1")] != cells[(t, "uav2")]  # never the same cell in one step
+    assert ground.transport.stats.total == 0  # nothing malformed on the way
+    assert ground.transport.stats.snapshot()["accepted"] > 0
+
+
+def test_outage_queues_and_delivers_exactly_once(tmp_path: Path, database: Path) -> None:
+    clock = Clock()
+    bus, store, ground, agents = _mission(tmp_path, database, clock, ["uav1", "uav2"])
+    _advance(clock, ground, agents, clock.t + 1.6)  # step 0 done
+    bus.disconnect("uav2")
+    _advance(clock, ground, agents, clock.t + 2.0)  # uav2 flies alone, queues its events
+    assert agents["uav2"].outbox.depth() > 0
+    assert agents["uav2"].team() == ["uav2"]  # uav1 went silent: planned around
+    bus.reconnect("uav2")
+    _advance(clock, ground, agents, clock.t + 6.0)
+    ms = store.measurements(MISSION)
+    ids = [m.message.measurement_id for m in ms]
+    assert len(ids) == len(set(ids)) == 8
+    assert agents["uav2"].outbox.depth() == 0
+
+
+def test_restarted_agent_resumes_from_its_queue(tmp_path: Path, database: Path) -> None:
+    clock = Clock()
+    bus, store, ground, agents = _mission(tmp_path, database, clock, ["uav1"])
+    bus.disconnect("uav1")
+    _advance(clock, ground, agents, clock.t + 2.6)  # steps 0, 1 flown while cut off
+    queued = agents["uav1"].outbox.depth()
+    assert queued == 4 and store.counts(MISSION).measurements == 0
+    agents["uav1"].close()  # "crash": the process is gone, its files stay
+    bus._remove("uav1")
+    again = Agent(
+        bus.transport("uav1", mission=MISSION), agents["uav1"].cfg, agents["uav1"].sensor,
+        clock=clock,
+    )  # fmt: skip
+    again.start()
+    assert again.done_step == 1 and again.outbox.depth() == queued
+    _advance(clock, ground, {"uav1": again}, clock.t + 4.0)
+    ids = [m.message.measurement_id for m in store.measurements(MISSION)]
+    assert sorted(ids) == [f"uav1-m{s}" for s in range(4)]
+    assert again.finished()
