@@ -21,9 +21,9 @@ Methods:
 ``random``
     A uniformly random reachable cell per UAV.
 ``lawnmower``
-    Each UAV sweeps its strip of the flood-prone area (cells whose velocity
-    varies over the prior) in lanes one reach radius apart, advancing one
-    reach radius per step.
+    Each UAV sweeps its strip of the flood-prone area (the cells the PCE's
+    mean depth floods at the last step) in lanes one reach radius apart,
+    advancing one reach radius per step.
 ``max_variance``
     Each UAV takes the reachable cell where the predicted velocity variance
     under the current estimate is largest.
@@ -56,7 +56,14 @@ from numpy.typing import NDArray
 
 from swarm.errors import InputError, SwarmError
 from swarm.sensing.design import criterion as design_criterion
-from swarm.sensing.estimate import least_squares, set_membership
+from swarm.sensing.inverse import (
+    Observations,
+    flood_model_at,
+    linearised,
+    map_estimate,
+    membership_bounds,
+    refine_on_model,
+)
 from swarm.sensing.model import VelocitySurrogate
 from swarm.sensing.reachable import reach_radius_m, reachable_cells
 from swarm.sensing.select import plan_drops
@@ -64,7 +71,7 @@ from swarm.sensing.select import plan_drops
 __all__ = ["METHODS", "SensingConfig", "run_cli", "run_experiment"]
 
 METHODS: tuple[str, ...] = ("planned", "paper", "random", "lawnmower", "max_variance")
-_METRICS = ("criterion", "param_rmse", "interval_width", "a_opt")
+_METRICS = ("criterion", "param_rmse", "interval_width", "a_opt", "measurements")
 
 
 @dataclass(frozen=True)
@@ -93,6 +100,8 @@ class SensingConfig:
     gauss_newton: int = 4
     estimator: str = "pce"
     workers: int = 2
+    retrack_m: float = 0.0
+    model_error_scale: float = 1.0
     extra: dict[str, Any] = field(default_factory=dict)
 
     def check(self) -> None:
@@ -108,6 +117,10 @@ class SensingConfig:
             raise InputError(f"--methods: unknown {unknown}; choose from {', '.join(METHODS)}")
         if not self.delta_m_s > 0:
             raise InputError(f"--delta must be > 0 m/s, got {self.delta_m_s}")
+        if not self.model_error_scale >= 0:
+            raise InputError(f"--model-error-scale must be >= 0, got {self.model_error_scale}")
+        if not self.retrack_m >= 0:
+            raise InputError(f"--retrack must be >= 0 m, got {self.retrack_m}")
         if self.starts is not None and len(self.starts) != self.agents:
             raise InputError(f"--starts gives {len(self.starts)} cells for {self.agents} agents")
 
@@ -211,6 +224,10 @@ class _Run:
         self.path_s = np.zeros(pb.cfg.agents)
         self.path_started = np.zeros(pb.cfg.agents, dtype=bool)
         self.track: list[NDArray[np.int64]] = []
+        # deployed drifters: position (x, y) in metres from the map's corner, alive flag
+        self.drifter_xy = np.zeros((0, 2))
+        self.drifter_alive = np.zeros(0, dtype=bool)
+        self.remeasured = 0
         use_model_error = pb.cfg.truth == "model"
         self.model_error = use_model_error
 
@@ -218,101 +235,43 @@ class _Run:
     def _sig_model(self, step: int, cells: NDArray[np.int64]) -> NDArray[np.float64]:
         if not self.model_error:
             return np.zeros(len(cells))
-        return self.pb.sur.model_sigma(step, cells)
+        return self.pb.cfg.model_error_scale * self.pb.sur.model_sigma(step, cells)
+
+    def _obs(self) -> Observations:
+        st = np.array([t for t, _, _ in self.cells], dtype=np.int64)
+        cells = np.array([[r, c] for _, r, c in self.cells], dtype=np.int64).reshape(-1, 2)
+        return Observations.build(st, cells, np.array(self.y).reshape(-1, 2), self.pb.cfg.delta_m_s)
+
+    def _error_scale(self) -> float:
+        return self.pb.cfg.model_error_scale if self.model_error else 0.0
 
     def _stacked(
         self, xi: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """Rows (m, k), observations minus intercept (m,), model sigma (m,) of all measurements."""
-        a_rows, obs, sm = [], [], []
-        by_step: dict[int, list[int]] = {}
-        for i, (t, _, _) in enumerate(self.cells):
-            by_step.setdefault(t, []).append(i)
-        for t, idx in by_step.items():
-            cells = np.array([self.cells[i][1:] for i in idx], dtype=np.int64)
-            v, jac = self.pb.sur.at(xi, t, cells)
-            inter = v - jac @ xi
-            ys = np.array([self.y[i] for i in idx])
-            s = self._sig_model(t, cells)
-            for n in range(len(idx)):
-                a_rows.append(jac[n])
-                obs.append(ys[n] - inter[n])
-                sm.append([s[n], s[n]])
-        return (
-            np.concatenate(a_rows).reshape(-1, self.k),
-            np.concatenate(obs).reshape(-1),
-            np.array(sm).reshape(-1),
-        )
+        return linearised(self.pb.sur, self._obs(), xi, model_error_scale=self._error_scale())
 
     def _estimate(self) -> None:
-        sn = _sigma_noise(self.pb.cfg)
-        xi = self.xi.copy()
-        iters = 1 if self.pb.sur.indices.max() <= 1 else self.pb.cfg.gauss_newton
-        for _ in range(iters):
-            a, obs, sm = self._stacked(xi)
-            est = least_squares(a, obs, np.sqrt(sn * sn + sm * sm), prior=True)
-            step = np.linalg.norm(est.xi - xi)
-            xi = np.clip(est.xi, -4.0, 4.0)
-            self.cov = est.cov
-            if step < 1e-4:
-                break
-        self.xi = xi
+        est = map_estimate(
+            self.pb.sur,
+            self._obs(),
+            model_error_scale=self._error_scale(),
+            xi0=self.xi,
+            iterations=self.pb.cfg.gauss_newton,
+        )
+        self.xi, self.cov = est.xi, est.cov
         if self.pb.cfg.estimator == "model":
             self._refine_with_model()
 
-    def _model_at(self, xi: NDArray[np.float64]) -> NDArray[np.float64]:
-        """(m,) model velocities at the measurements, flattened like the observations."""
-        from swarm.pce.build import run_member
-
-        res = run_member(self.pb.scenario, self.pb.priors_mean + self.pb.priors_std * xi)
-        return np.concatenate([[res["vx"][t, r, c], res["vy"][t, r, c]] for t, r, c in self.cells])
-
     def _refine_with_model(self) -> None:
-        """Levenberg-Marquardt on the flood model itself (MAP with the prior N(0, I)).
-
-        The ground station can run the model: the surrogate's bias then leaves
-        the estimate. Starts from the better of the surrogate's estimate and
-        the previous step's; the Jacobian is by forward differences of the
-        model (k + 1 runs per iteration).
-        """
-        sn = _sigma_noise(self.pb.cfg)
-        y = np.concatenate(self.y)
-
-        def objective(x: NDArray[np.float64], pred: NDArray[np.float64]) -> float:
-            return float(((y - pred) ** 2).sum() / (sn * sn) + (x * x).sum())
-
+        """Levenberg-Marquardt on the flood model itself (:func:`refine_on_model`)."""
+        obs = self._obs()
         starts = [self.xi] + ([self.xi_model] if self.xi_model is not None else [])
-        evals = [(objective(x, p), x, p) for x in starts for p in [self._model_at(x)]]
-        best, xi, pred = min(evals, key=lambda e: e[0])
-        lam = 1e-2
-        h = 0.05
-        jac = np.zeros((len(y), self.k))
-        for _ in range(self.pb.cfg.gauss_newton):
-            for q in range(self.k):
-                e = np.zeros(self.k)
-                e[q] = h
-                jac[:, q] = (self._model_at(xi + e) - pred) / h
-            f = jac.T @ jac / (sn * sn) + np.eye(self.k)
-            g = jac.T @ (y - pred) / (sn * sn) - xi
-            improved = False
-            for _try in range(4):
-                d = np.linalg.solve(f + lam * np.diag(np.diag(f)), g)
-                cand = np.clip(xi + d, -4.0, 4.0)
-                p2 = self._model_at(cand)
-                o2 = objective(cand, p2)
-                if o2 < best:
-                    improved = o2 < best - 1e-3 * max(best, 1.0)
-                    xi, pred, best = cand, p2, o2
-                    lam = max(lam / 3.0, 1e-4)
-                    break
-                lam *= 4.0
-            if not improved:
-                break
-        self.cov = np.asarray(
-            np.linalg.inv(jac.T @ jac / (sn * sn) + np.eye(self.k)), dtype=np.float64
+        est = refine_on_model(
+            flood_model_at(self.pb.scenario, obs), obs, starts, iterations=self.pb.cfg.gauss_newton
         )
-        self.xi = xi
-        self.xi_model = xi.copy()
+        self.xi, self.cov = est.xi, est.cov
+        self.xi_model = est.xi.copy()
 
     def _info(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Prior-plus-past information in whitened units, and the raw past rows."""
@@ -346,12 +305,24 @@ class _Run:
             crit = cfg.criterion if self.method == "planned" else "paper"
             xi = self.xi.copy()
 
+            predicted = self._predict_drifters(xi, t, h) if cfg.retrack_m > 0 else {}
+
             def rows(step: int, cells: NDArray[np.int64]) -> NDArray[np.float64]:
                 _, jac = pb.sur.at(xi, step, cells)
-                if crit == "paper":
+                if crit != "paper":
+                    sm = self._sig_model(step, cells)
+                    jac = jac * (sn / np.sqrt(sn * sn + sm * sm))[:, None, None]
+                dcells = predicted.get(step)
+                if dcells is None or len(dcells) == 0:
                     return jac
-                sm = self._sig_model(step, cells)
-                return jac * (sn / np.sqrt(sn * sn + sm * sm))[:, None, None]
+                # drifters predicted within reach of each candidate drop are re-measured too
+                near = self._near(cells, dcells)  # (n, m) bool
+                _, djac = pb.sur.at(xi, step, dcells)
+                if crit != "paper":
+                    dsm = self._sig_model(step, dcells)
+                    djac = djac * (sn / np.sqrt(sn * sn + dsm * dsm))[:, None, None]
+                extra = near[:, :, None, None] * djac[None]  # (n, m, 2, k), zero where far
+                return np.concatenate([jac, extra.reshape(len(cells), -1, self.k)], axis=1)
 
             f0, past = self._info()
             plan = plan_drops(
@@ -405,25 +376,91 @@ class _Run:
         xy = np.column_stack([cand[:, 1] * hx, cand[:, 0] * hy])
         return cand[int(np.argmin(((xy - target) ** 2).sum(axis=1)))]
 
+    # -- drifters (re-tracking) -------------------------------------------------------
+    def _cells_of(self, xy: NDArray[np.float64]) -> NDArray[np.int64]:
+        hx, hy = self.pb.spacing
+        ny, nx = self.pb.shape
+        r = np.clip(np.floor(xy[:, 1] / hy), 0, ny - 1).astype(np.int64)
+        c = np.clip(np.floor(xy[:, 0] / hx), 0, nx - 1).astype(np.int64)
+        return np.column_stack([r, c])
+
+    def _near(self, cells: NDArray[np.int64], dcells: NDArray[np.int64]) -> NDArray[np.bool_]:
+        hx, hy = self.pb.spacing
+        dy = (cells[:, None, 0] - dcells[None, :, 0]) * hy
+        dx = (cells[:, None, 1] - dcells[None, :, 1]) * hx
+        return np.asarray(dx * dx + dy * dy <= self.pb.cfg.retrack_m**2)
+
+    def _move(
+        self, xy: NDArray[np.float64], alive: NDArray[np.bool_], vel_at: Any
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """Advect drifters through one step with the cell velocities ``vel_at(cells)``."""
+        hx, hy = self.pb.spacing
+        ny, nx = self.pb.shape
+        xy, alive = xy.copy(), alive.copy()
+        sub = 9
+        dt = self.pb.cfg.step_s / sub
+        for _ in range(sub):
+            if not alive.any():
+                break
+            v = vel_at(self._cells_of(xy[alive]))
+            xy[alive] += v * dt
+            inside = (xy[:, 0] >= 0) & (xy[:, 0] < nx * hx) & (xy[:, 1] >= 0) & (xy[:, 1] < ny * hy)
+            alive &= inside
+        return xy, alive
+
+    def _predict_drifters(
+        self, xi: NDArray[np.float64], t: int, h: int
+    ) -> dict[int, NDArray[np.int64]]:
+        """Cells of the alive drifters at steps t..t+h-1, advected with the PCE at ``xi``."""
+        xy, alive = self.drifter_xy, self.drifter_alive
+        out: dict[int, NDArray[np.int64]] = {}
+        for s in range(h):
+            out[t + s] = self._cells_of(xy[alive])
+            if s + 1 < h:
+                step = t + s
+                xy, alive = self._move(xy, alive, lambda c, st=step: self.pb.sur.at(xi, st, c)[0])
+        return out
+
     # -- one step --------------------------------------------------------------------
-    def step(self, pos: NDArray[np.int64], t: int) -> tuple[NDArray[np.int64], dict[str, float]]:
+    def _measure(self, t: int, cell: NDArray[np.int64]) -> None:
         cfg = self.pb.cfg
+        v = self.truth[t, cell[0], cell[1]]
+        noise = self.noise_rng.uniform(-cfg.delta_m_s, cfg.delta_m_s, 2)
+        self.cells.append((t, int(cell[0]), int(cell[1])))
+        self.y.append(v + noise)
+
+    def step(self, pos: NDArray[np.int64], t: int) -> tuple[NDArray[np.int64], dict[str, float]]:
+        cfg, pb = self.pb.cfg, self.pb
         cells = self.choose(pos, t)
         for c in cells:
-            v = self.truth[t, c[0], c[1]]
-            noise = self.noise_rng.uniform(-cfg.delta_m_s, cfg.delta_m_s, 2)
-            self.cells.append((t, int(c[0]), int(c[1])))
-            self.y.append(v + noise)
+            self._measure(t, c)
+        if cfg.retrack_m > 0 and self.drifter_alive.any():
+            idx = np.nonzero(self.drifter_alive)[0]
+            dcells = self._cells_of(self.drifter_xy[idx])
+            seen = self._near(cells, dcells).any(axis=0)
+            for i in np.nonzero(seen)[0]:
+                self._measure(t, dcells[i])
+                self.remeasured += 1
+        hx, hy = pb.spacing
+        new = np.column_stack([(cells[:, 1] + 0.5) * hx, (cells[:, 0] + 0.5) * hy])
+        self.drifter_xy = np.vstack([self.drifter_xy, new])
+        self.drifter_alive = np.concatenate([self.drifter_alive, np.ones(len(cells), dtype=bool)])
         self.track.append(cells.copy())
         self._estimate()
+        if cfg.retrack_m > 0:
+            self.drifter_xy, self.drifter_alive = self._move(
+                self.drifter_xy, self.drifter_alive, lambda c: self.truth[t, c[:, 0], c[:, 1]]
+            )
         return cells, self.metrics()
 
     def metrics(self) -> dict[str, float]:
         cfg = self.pb.cfg
-        a, obs, sm = self._stacked(self.xi)
+        a, _, _ = self._stacked(self.xi)
         crit = design_criterion("paper", a, delta=cfg.delta_m_s)
         try:
-            sm_bounds = set_membership(a, obs, cfg.delta_m_s + 3.0 * sm, box=4.0)
+            sm_bounds = membership_bounds(
+                self.pb.sur, self._obs(), self.xi, model_error_scale=self._error_scale()
+            )
             width = float(np.mean(sm_bounds.width))
         except SwarmError:
             width = float("nan")
@@ -432,6 +469,7 @@ class _Run:
             "param_rmse": float("nan"),  # filled by the caller (needs the truth)
             "interval_width": width,
             "a_opt": float(np.trace(self.cov)),
+            "measurements": float(len(self.cells)),
         }
 
 
@@ -541,12 +579,15 @@ def run_experiment(
             raise InputError(f"--starts: a cell is outside the {ny}x{nx} map")
     else:
         starts = _default_starts(var, cfg.agents, radius, spacing)
-    prone = var > 0.01 * var.max() if var.max() > 0 else np.ones((ny, nx), dtype=bool)
     depth_mean = (
         db.coef["depth"][0, first + cfg.steps - 1].astype(np.float64)
         if "depth" in db.coef
         else np.zeros((ny, nx))
     )
+    # the flood-prone area the lawnmower sweeps: expected wet at the last step
+    prone = depth_mean > scenario.flood_threshold_m
+    if prone.sum() < cfg.agents:
+        prone = var > 0.1 * var.max() if var.max() > 0 else np.ones((ny, nx), dtype=bool)
     pb = _Problem(
         cfg=cfg,
         sur=sur,
@@ -595,6 +636,8 @@ def run_experiment(
         "steps": cfg.steps,
         "first_step": first,
         "delta_m_s": cfg.delta_m_s,
+        "retrack_m": cfg.retrack_m,
+        "estimator": cfg.estimator,
         "reach_radius_m": radius,
         "starts": starts.tolist(),
         "database": db_info,
@@ -699,35 +742,6 @@ def _starts_arg(text: str | None) -> tuple[tuple[int, int], ...] | None:
     return tuple((p[0], p[1]) for p in pairs)
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    """The command's flags."""
-    p.add_argument("--scenario", default="canyon", help="bundled scenario name or TOML file")
-    p.add_argument("--agents", type=int, default=2)
-    p.add_argument("--horizon", type=int, default=2)
-    p.add_argument("--steps", type=int, default=10)
-    p.add_argument("--seeds", type=int, default=20)
-    p.add_argument("--truth", choices=("model", "pce"), default="model")
-    p.add_argument("--criterion", default="a_opt", help="a_opt (default), d_opt, e_opt or paper")
-    p.add_argument("--methods", nargs="+", default=list(METHODS))
-    p.add_argument("--order", type=int, default=2, help="PCE order of the database built")
-    p.add_argument("--members", type=int, default=40)
-    p.add_argument("--database", default=None, help="use this PCE database instead of building")
-    p.add_argument(
-        "--estimator",
-        choices=("pce", "model"),
-        default="pce",
-        help="pce: Gauss-Newton on the surrogate; model: then refine on the flood model itself",
-    )
-    p.add_argument("--delta", type=float, default=0.05, help="velocity error bound, m/s")
-    p.add_argument("--first-step", type=int, default=None)
-    p.add_argument("--starts", default=None, help="start cells 'row,col;row,col'")
-    p.add_argument("--min-separation", type=float, default=0.0, help="metres")
-    p.add_argument("--workers", type=int, default=2, help="seeds run in parallel threads")
-    p.add_argument("--out", default=None, help="folder for table.md, results.json and PNGs")
-    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    p.add_argument("--no-progress", action="store_true")
-
-
 def run_cli(args: argparse.Namespace) -> dict[str, Any]:
     """``swarm experiment sensing``."""
     from swarm.cli import check_out_dir
@@ -753,6 +767,8 @@ def run_cli(args: argparse.Namespace) -> dict[str, Any]:
         min_separation_m=args.min_separation,
         methods=tuple(args.methods),
         workers=args.workers,
+        retrack_m=args.retrack,
+        model_error_scale=args.model_error_scale,
     )
     progress = not args.no_progress and not args.json
     res = run_experiment(cfg, progress=progress, workdir=out)

@@ -92,3 +92,28 @@ def test_cli_json_and_errors(tmp_path: Path) -> None:
     )  # fmt: skip
     assert bad.returncode == 2
     assert bad.stderr.startswith("swarm: error:") and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_drifters_advect_and_leave_the_map(pce_run: dict) -> None:
+    from swarm.sensing.experiment import _Run
+
+    pb = pce_run["_pb"]
+    ny, nx = pb.shape
+    hx, _hy = pb.spacing
+    run = _Run(pb, "random", 0, np.zeros((pb.sur.shape[0], ny, nx, 2)))
+    xy = np.array([[100.0, 100.0], [nx * hx - 5.0, 200.0]])
+    v = np.array([0.5, -0.25])  # m/s east, north
+    moved, alive = run._move(xy, np.array([True, True]), lambda c: np.tile(v, (len(c), 1)))
+    assert np.allclose(moved[0], xy[0] + v * pb.cfg.step_s)
+    assert alive.tolist() == [True, False]  # the second one left through the east edge
+
+
+def test_retracking_adds_measurements(tmp_path: Path) -> None:
+    cfg = SensingConfig(
+        seeds=1, steps=4, truth="pce", order=1, members=20, workers=1, retrack_m=120.0,
+        methods=("planned", "random"),
+    )  # fmt: skip
+    res = run_experiment(cfg, progress=False, workdir=tmp_path)
+    per = res["records"][0]["methods"]["planned"]["per_step"]
+    assert per[-1]["measurements"] > 2 * 4  # drops plus re-measured drifters
+    assert all(b["a_opt"] <= a["a_opt"] for a, b in itertools.pairwise(per))
