@@ -418,3 +418,27 @@ def test_branch_and_bound_from_a_near_optimal_incumbent(seed: int, sep: float) -
             exact, field, starts, crit="a_opt", radius=150.0, spacing=SP2, prior=np.eye(4),
             sigma_e=0.05, sep=sep,
         )  # fmt: skip
+
+
+@pytest.mark.parametrize("sep", [0.0, 12.0])
+def test_relaxed_plans_carry_a_valid_certified_bound(sep: float) -> None:
+    starts = np.array([[1, 1], [4, 4], [2, 5]])
+    ex = plan_drops(_rows, starts, method="exhaustive", min_separation_m=sep, **_common())  # type: ignore[arg-type]
+    rel = plan_drops(_rows, starts, method="relaxed", min_separation_m=sep, **_common())  # type: ignore[arg-type]
+    assert rel.method == "relaxed" and rel.lower_bound is not None
+    assert rel.lower_bound <= ex.value * (1 + 1e-9) <= rel.value * (1 + 1e-9)
+    assert np.isclose(
+        criterion("a_opt", _stack(rel.cells), sigma_e=0.1, prior_info=np.eye(K)), rel.value
+    )
+    for s in range(2):
+        cs = rel.cells[:, s]
+        for a in range(3):
+            for b in range(a):
+                d = np.hypot(*((cs[a] - cs[b]) * np.array(SPACING)[::-1]))
+                assert d >= sep and not (cs[a] == cs[b]).all()
+    with pytest.raises(InputError, match="a_opt"):
+        plan_drops(_rows, starts, method="relaxed", criterion="d_opt", **_common())  # type: ignore[arg-type]
+
+
+def _stack(cells: np.ndarray) -> np.ndarray:
+    return np.concatenate([_rows(s, cells[:, s]).reshape(-1, K) for s in range(cells.shape[1])])
