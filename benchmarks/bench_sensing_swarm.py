@@ -117,6 +117,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         rng = np.random.default_rng(seed)
         starts = wet[rng.choice(len(wet), args.uavs, replace=False)]
         greedy, t_greedy = timed(partial(plan_drops, lm.rows, starts, **common))
+        rel, t_rel = timed(partial(plan_drops, lm.rows, starts, method="relaxed", **common))
         fw = drop_plan_bound(lm.rows, starts, tol=args.tol, **common)
         free = drop_plan_bound(lm.rows, starts, tol=args.tol, distinct_cells=False, **common)
         check = rescore(lm, starts, fw.incumbent, args)
@@ -124,6 +125,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
             "seed": seed,
             "starts": starts.tolist(),
             "greedy": {"s": t_greedy, "value": greedy.value},
+            "relaxed": {"s": t_rel, "value": rel.value, "lower": rel.lower_bound},
             "fw": {
                 "s": fw.seconds,
                 "iterations": fw.iterations,
@@ -138,6 +140,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
                 "incumbent_vs_fw": 100.0 * certified_gap(fw.incumbent_value, fw),
                 "best_vs_fw": 100.0 * certified_gap(min(greedy.value, fw.incumbent_value), fw),
                 "greedy_vs_fw_free": 100.0 * certified_gap(greedy.value, free),
+                "relaxed_own_bound": 100.0 * certified_gap(rel.value, float(rel.lower_bound)),
             },
         }
         if not abs(check - fw.incumbent_value) <= 1e-9 * check:
@@ -196,6 +199,7 @@ def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
         ("fw_free", t_free),
         ("cvxpy", t_jb),
         ("greedy+fw", replan),
+        ("relaxed", [r["relaxed"]["s"] for r in records]),
     ]
     times = {
         name: {
@@ -252,7 +256,15 @@ def print_table(out: dict[str, Any]) -> None:
     inc = s["gap_pct"]["best_vs_fw"]["median"]
     fw_alone = s["times_s"]["fw"]["median"]
     inc_alone = s["gap_pct"]["incumbent_vs_fw"]["median"]
+    rt = s["times_s"]["relaxed"]["median"]
+    rg = s["gap_pct"]["relaxed_own_bound"]["median"]
+    rgmax = s["gap_pct"]["relaxed_own_bound"]["max"]
     print()
+    print(
+        f"plan_drops(method='relaxed'), plan and certificate in one call: {rt:.2f} s median, "
+        f"certified gap {rg:.2f} % median, {rgmax:.2f} % max "
+        f"({'met' if rt <= 2 and rgmax <= 5 else 'NOT met'} against <= 2 s and <= 5 %)"
+    )
     print(
         f"target: replanning <= 2 s with a certified gap <= 5 %: greedy + fw bound "
         f"{rep:.2f} s median, greedy gap {gap:.1f} % median "
