@@ -13,7 +13,9 @@ Methods:
 
 ``planned``
     Receding horizon: plan ``horizon`` steps with the chosen criterion
-    (default A-optimal), fly the first. Rows are whitened by each cell's
+    (default A-optimal), fly the first. For 2 UAVs x 2 steps (the paper's
+    size) the plan is the proven A-optimum (branch and bound), otherwise
+    greedy with exchange moves. Rows are whitened by each cell's
     error (instrument plus surrogate), past measurements enter as
     information.
 ``paper``
@@ -66,7 +68,7 @@ from swarm.sensing.inverse import (
 )
 from swarm.sensing.model import VelocitySurrogate
 from swarm.sensing.reachable import reach_radius_m, reachable_cells
-from swarm.sensing.select import plan_drops
+from swarm.sensing.select import plan_drops, plan_two_step_exact
 
 __all__ = ["METHODS", "SensingConfig", "run_cli", "run_experiment"]
 
@@ -325,6 +327,20 @@ class _Run:
                 return np.concatenate([jac, extra.reshape(len(cells), -1, self.k)], axis=1)
 
             f0, past = self._info()
+            if (
+                crit == "a_opt"
+                and cfg.agents == 2
+                and h == 2
+                and cfg.retrack_m == 0
+                and self.k <= 4
+            ):
+                # the paper's size: the proven optimum (branch and bound)
+                exact = plan_two_step_exact(
+                    rows, pos, first_step=t, radius_m=pb.radius, spacing=pb.spacing,
+                    shape=pb.shape, k=self.k, prior_info=f0, sigma_e=sn,
+                    min_separation_m=cfg.min_separation_m,
+                )  # fmt: skip
+                return exact.cells[:, 0]
             plan = plan_drops(
                 rows,
                 pos,
