@@ -1,0 +1,486 @@
+"""The Zenoh configuration of every swarm node, built in one place.
+
+Every node of the swarm (ground station, agents, world) is a Zenoh **router**
+opened in-process (no ``zenohd``): with eclipse-zenoh 1.10 peers never forward
+for other peers, while routers relay data around a cut link (G -> B -> A) and
+go back to the direct path once it is restored. A node listens on its
+``listen`` endpoints and connects to its ``connect`` endpoints; nothing else is
+implicit: multicast scouting is off (no surprise links), the default router
+endpoint ``tcp/[::]:7447`` is never opened unless listed, and shared memory is
+off (between processes of one host it bypasses the network, so link tests
+would test nothing).
+
+Settings come from, in increasing precedence: the defaults of
+:class:`BusConfig`, a JSON or JSON5 config file of the same keys, and the
+command line (:meth:`BusConfig.from_args`)::
+
+    // bus.json5
+    {
+      listen: ["tcp/0.0.0.0:7447"],
+      connect: ["tcp/10.0.0.2:7447"],
+      lease_ms: 1000,            // failover time after a cut link, ms
+      keep_alive: 4,             // keep-alive messages per lease
+      extra: {"transport/link/rx/max_message_size": 134217728},
+    }
+
+Errors::
+
+    InputError
+    └── BusConfigError     a bad setting, endpoint or config file; a listen
+                           endpoint that cannot be opened (port in use)
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+import zenoh
+
+from swarm.errors import InputError
+from swarm.messages import is_valid_id
+
+__all__ = [
+    "DEFAULT_MAX_MESSAGE_BYTES",
+    "PROTOCOLS",
+    "BusConfig",
+    "BusConfigError",
+    "open_session",
+    "parse_endpoint",
+    "zenoh_id",
+]
+
+#: Link protocols accepted in endpoints.
+PROTOCOLS = ("tcp", "udp", "tls")
+#: Zenoh's default ``transport/link/rx/max_message_size``, bytes (1 GiB).
+DEFAULT_MAX_MESSAGE_BYTES = 1 << 30
+
+_ENDPOINT_RE = re.compile(
+    r"(?P<proto>[a-z0-9]+)/"
+    r"(?P<host>\[[0-9A-Fa-f:.%a-z0-9]+\]|[A-Za-z0-9](?:[A-Za-z0-9.-]{0,251}[A-Za-z0-9])?)"
+    r":(?P<port>[0-9]{1,5})"
+    r"(?P<rest>[?#]\S*)?"
+)
+#: Zenoh config paths that :meth:`BusConfig.to_zenoh` owns; ``extra`` cannot set them.
+_OWNED = frozenset(
+    {
+        "id",
+        "mode",
+        "listen/endpoints",
+        "connect/endpoints",
+        "scouting/multicast/enabled",
+        "transport/link/tx/lease",
+        "transport/link/tx/keep_alive",
+        "transport/shared_memory/enabled",
+    }
+)
+
+
+class BusConfigError(InputError):
+    """A bad bus setting, endpoint or config file, or a listen endpoint that cannot be opened."""
+
+
+def parse_endpoint(endpoint: object, *, what: str = "endpoint", listen: bool = False) -> str:
+    """Check one Zenoh endpoint, ``<proto>/<host>:<port>[?metadata][#config]``.
+
+    Parameters
+    ----------
+    endpoint : str
+        E.g. ``"tcp/127.0.0.1:7447"``, ``"udp/[::1]:7447"``, ``"tls/ground.local:7447"``.
+    what : str
+        How the endpoint is named in an error (``"listen endpoint"``, ...).
+    listen : bool
+        A listen endpoint may use port 0 (the system picks a free port); a
+        connect endpoint may not.
+
+    Returns
+    -------
+    str
+        The endpoint, unchanged.
+
+    Raises
+    ------
+    BusConfigError
+        Not a string, a protocol outside :data:`PROTOCOLS`, no host or port,
+        a port out of range; the message names the endpoint.
+    """
+    if not isinstance(endpoint, str):
+        raise BusConfigError(f"{what} {endpoint!r}: expected a string like 'tcp/127.0.0.1:7447'")
+    m = _ENDPOINT_RE.fullmatch(endpoint)
+    if m is None:
+        raise BusConfigError(
+            f"{what} {endpoint!r}: expected <protocol>/<host>:<port>, e.g. 'tcp/127.0.0.1:7447'"
+        )
+    if m["proto"] not in PROTOCOLS:
+        raise BusConfigError(
+            f"{what} {endpoint!r}: protocol {m['proto']!r} is not one of {', '.join(PROTOCOLS)}"
+        )
+    port = int(m["port"])
+    if port > 65535 or (port == 0 and not listen):
+        bound = "0 to 65535" if listen else "1 to 65535"
+        raise BusConfigError(f"{what} {endpoint!r}: port {port} is not in {bound}")
+    return endpoint
+
+
+def zenoh_id(mission: str, node_id: str) -> str:
+    """The Zenoh session id of a node: a hash of mission and node id, as Zenoh's hex form.
+
+    Deriving the Zenoh id from the node id lets any node tell which transport
+    (a Zenoh id) belongs to which swarm node without an extra handshake.
+
+    Parameters
+    ----------
+    mission, node_id : str
+        Ids (:data:`swarm.messages.ID_PATTERN`).
+
+    Returns
+    -------
+    str
+        1 to 32 lowercase hex digits without leading zeros (Zenoh's rule).
+
+    Raises
+    ------
+    BusConfigError
+        An invalid id.
+    """
+    for name, value in (("mission", mission), ("node id", node_id)):
+        if not is_valid_id(value):
+            raise BusConfigError(f"{name} {value!r} is not an id (1 to 64 of A-Z a-z 0-9 _ -)")
+    digest = hashlib.blake2b(f"{mission}/{node_id}".encode(), digest_size=16).hexdigest()
+    return digest.lstrip("0") or "1"
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """Settings of one node's Zenoh session (a router).
+
+    Attributes
+    ----------
+    listen : tuple of str
+        Endpoints to listen on, e.g. ``("tcp/0.0.0.0:7447",)``; port 0 lets the
+        system pick. Empty: the node only connects out.
+    connect : tuple of str
+        Endpoints of other routers to connect to (retried in the background
+        while they are down).
+    mode : str
+        Always ``"router"`` (any other value is refused: peers do not relay
+        and mixed modes gave duplicates or no relay).
+    lease_ms : int
+        Transport lease, ms: a silent link is declared dead after this long,
+        which is the failover time to a relayed path. 1000 ms measured 1.0 to
+        1.1 s outages; 100 ms caused a brief storm of duplicates.
+    keep_alive : int
+        Keep-alive messages sent per lease (Zenoh's ``keep_alive``).
+    multicast_scouting : bool
+        Discover routers by UDP multicast (off: links are only those configured).
+    shared_memory : bool
+        Zenoh shared-memory transport between processes of one host (off: it
+        bypasses the links under test).
+    extra : mapping of str to JSON value
+        Further Zenoh settings, by config path (``"transport/link/rx/max_message_size"``),
+        inserted last; e.g. TLS certificates or access control. The paths set
+        from the fields above cannot be given here.
+    """
+
+    listen: Sequence[str] = ()
+    connect: Sequence[str] = ()
+    mode: str = "router"
+    lease_ms: int = 1000
+    keep_alive: int = 4
+    multicast_scouting: bool = False
+    shared_memory: bool = False
+    extra: Mapping[str, Any] = field(default_factory=dict, hash=False)
+
+    def __post_init__(self) -> None:
+        for name in ("listen", "connect"):
+            value = getattr(self, name)
+            if isinstance(value, str) or not isinstance(value, Sequence):
+                raise BusConfigError(f"{name}: expected a list of endpoints, got {value!r}")
+            endpoints = tuple(
+                parse_endpoint(e, what=f"{name} endpoint", listen=name == "listen") for e in value
+            )
+            object.__setattr__(self, name, endpoints)
+        if self.mode != "router":
+            raise BusConfigError(
+                f"mode: {self.mode!r} is not supported; every swarm node is a 'router' "
+                "(peers do not relay for each other, mixed modes duplicate or lose data)"
+            )
+        for name, lo in (("lease_ms", 1), ("keep_alive", 1)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+                raise BusConfigError(f"{name}: expected an integer >= {lo}, got {value!r}")
+        if self.lease_ms < self.keep_alive:
+            raise BusConfigError(
+                f"lease_ms: {self.lease_ms} ms is shorter than keep_alive = {self.keep_alive} "
+                "messages per lease"
+            )
+        for name in ("multicast_scouting", "shared_memory"):
+            if not isinstance(getattr(self, name), bool):
+                raise BusConfigError(f"{name}: expected true or false, got {getattr(self, name)!r}")
+        if not isinstance(self.extra, Mapping):
+            raise BusConfigError(f"extra: expected a map of config paths, got {self.extra!r}")
+        extra: dict[str, Any] = {}
+        for path, value in self.extra.items():
+            if not isinstance(path, str) or not path or path.strip("/") != path:
+                raise BusConfigError(f"extra: {path!r} is not a Zenoh config path like 'a/b/c'")
+            if path in _OWNED:
+                raise BusConfigError(f"extra: {path!r} is set by BusConfig itself; use its field")
+            try:
+                json.dumps(value, allow_nan=False)
+            except (TypeError, ValueError) as e:
+                raise BusConfigError(f"extra: {path!r}: not a JSON value ({e})") from None
+            extra[path] = value
+        object.__setattr__(self, "extra", MappingProxyType(extra))
+
+    # ------------------------------------------------------------------ construction
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any], *, source: str = "config") -> BusConfig:
+        """A config from a map of the field names (as read from a config file).
+
+        Parameters
+        ----------
+        data : mapping
+            Keys out of the field names of :class:`BusConfig`.
+        source : str
+            Where ``data`` came from, for the error messages.
+
+        Raises
+        ------
+        BusConfigError
+            An unknown key (named), or a bad value.
+        """
+        if not isinstance(data, Mapping):
+            raise BusConfigError(f"{source}: expected a map of settings, got {type(data).__name__}")
+        known = {f.name for f in fields(cls)}
+        for key in data:
+            if key not in known:
+                raise BusConfigError(
+                    f"{source}: unknown setting {key!r} (known: {', '.join(sorted(known))})"
+                )
+        try:
+            return cls(**data)
+        except BusConfigError as e:
+            raise BusConfigError(f"{source}: {e}") from None
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> BusConfig:
+        """Read a JSON or JSON5 config file (comments, unquoted keys, trailing commas).
+
+        Raises
+        ------
+        BusConfigError
+            The file cannot be read or parsed, an unknown key, a bad value.
+        """
+        p = Path(path)
+        try:
+            text = p.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as e:
+            raise BusConfigError(f"bus config {str(p)!r}: cannot read: {e}") from None
+        try:
+            data = json.loads(_json5_to_json(text))
+        except ValueError as e:
+            raise BusConfigError(f"bus config {str(p)!r}: not JSON5: {e}") from None
+        return cls.from_mapping(data, source=f"bus config {str(p)!r}")
+
+    @classmethod
+    def from_args(
+        cls,
+        listen: Sequence[str] | None = None,
+        connect: Sequence[str] | None = None,
+        config_file: str | Path | None = None,
+    ) -> BusConfig:
+        """Layer defaults, a config file and the command line.
+
+        Parameters
+        ----------
+        listen, connect : sequence of str, optional
+            Endpoints from the command line; when given (even empty) they
+            replace the file's.
+        config_file : path, optional
+            A JSON or JSON5 file of the same keys as the fields.
+
+        Raises
+        ------
+        BusConfigError
+            A bad file, key, value or endpoint, named in the message.
+        """
+        base = cls.from_file(config_file) if config_file is not None else cls()
+        changes: dict[str, Any] = {}
+        if listen is not None:
+            changes["listen"] = listen
+        if connect is not None:
+            changes["connect"] = connect
+        if not changes:
+            return base
+        values = {f.name: getattr(base, f.name) for f in fields(cls)}
+        values.update(changes)
+        return cls(**values)
+
+    # ------------------------------------------------------------------ output
+
+    @property
+    def max_message_bytes(self) -> int:
+        """Largest message the node accepts, bytes (``transport/link/rx/max_message_size``)."""
+        value = self.extra.get("transport/link/rx/max_message_size", DEFAULT_MAX_MESSAGE_BYTES)
+        return int(value)
+
+    def to_zenoh(self, *, zid: str | None = None) -> zenoh.Config:
+        """The ``zenoh.Config`` of these settings.
+
+        Parameters
+        ----------
+        zid : str, optional
+            Zenoh session id to use (see :func:`zenoh_id`); default: random.
+
+        Raises
+        ------
+        BusConfigError
+            Zenoh rejected a value of ``extra`` (the path is named).
+        """
+        conf = zenoh.Config()
+        items: list[tuple[str, Any]] = [
+            ("mode", self.mode),
+            ("listen/endpoints", list(self.listen)),
+            ("connect/endpoints", list(self.connect)),
+            ("scouting/multicast/enabled", self.multicast_scouting),
+            ("transport/link/tx/lease", self.lease_ms),
+            ("transport/link/tx/keep_alive", self.keep_alive),
+            ("transport/shared_memory/enabled", self.shared_memory),
+        ]
+        if zid is not None:
+            items.insert(0, ("id", zid))
+        # zenoh.open of a router otherwise waits 500 ms for scouting; readiness is
+        # signalled by liveliness tokens instead (``extra`` may set it back).
+        items.append(("scouting/delay", 0))
+        items.extend(self.extra.items())
+        for path, value in items:
+            try:
+                conf.insert_json5(path, json.dumps(value))
+            except zenoh.ZError as e:
+                raise BusConfigError(f"zenoh setting {path!r} = {value!r}: {_reason(e)}") from None
+        return conf
+
+
+def open_session(config: BusConfig, *, zid: str | None = None) -> zenoh.Session:
+    """Open a Zenoh session with ``config``.
+
+    Parameters
+    ----------
+    config : BusConfig
+        The settings.
+    zid : str, optional
+        Zenoh session id (see :func:`zenoh_id`).
+
+    Returns
+    -------
+    zenoh.Session
+        An open session; the caller closes it.
+
+    Raises
+    ------
+    BusConfigError
+        A listen endpoint that cannot be opened (port in use, permission,
+        unknown host), in one line naming the endpoint, or any other refusal
+        by Zenoh.
+    """
+    conf = config.to_zenoh(zid=zid)
+    try:
+        return zenoh.open(conf)
+    except zenoh.ZError as e:
+        text = str(e)
+        reason = _reason(e)
+        failed = [ep for ep in config.listen if _bare(ep) in text]
+        if not failed and len(config.listen) == 1:
+            failed = list(config.listen)
+        if failed:
+            raise BusConfigError(f"cannot listen on {', '.join(failed)}: {reason}") from None
+        raise BusConfigError(f"cannot open the Zenoh session: {reason}") from None
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+_OS_REASON_RE = re.compile(r"([A-Za-z][A-Za-z ,'-]*?) \(os error \d+\)")
+_LOCATION_RE = re.compile(r" at /\S+\.rs:\d+\.?")
+
+
+def _reason(exc: BaseException) -> str:
+    """A one-line reason out of a Zenoh error (the OS error if any, no source locations)."""
+    text = str(exc)
+    m = _OS_REASON_RE.search(text)
+    if m is not None:
+        return m.group(1).strip().lower()
+    text = _LOCATION_RE.sub("", text).replace("\n", " ").strip()
+    return text[:300] or type(exc).__name__
+
+
+def _bare(endpoint: str) -> str:
+    """An endpoint without its metadata and config parts."""
+    return re.split(r"[?#]", endpoint, maxsplit=1)[0]
+
+
+def _json5_to_json(text: str) -> str:
+    """Rewrite the JSON5 used in config files as JSON.
+
+    Handles ``//`` and ``/* */`` comments, single-quoted strings, unquoted
+    keys and trailing commas; numbers and the rest must be plain JSON.
+    """
+    out: list[str] = []
+    i, n = 0, len(text)
+    ident = re.compile(r"[A-Za-z_$][A-Za-z0-9_$]*")
+    while i < n:
+        c = text[i]
+        if c in "\"'":
+            j = i + 1
+            buf: list[str] = []
+            while j < n and text[j] != c:
+                if text[j] == "\\" and j + 1 < n:
+                    esc = text[j + 1]
+                    buf.append("'" if esc == "'" else "\\" + esc)
+                    j += 2
+                    continue
+                if text[j] == "\n":
+                    raise ValueError(f"line break inside a string at character {j}")
+                buf.append('\\"' if text[j] == '"' else text[j])
+                j += 1
+            if j >= n:
+                raise ValueError(f"unterminated string at character {i}")
+            out.append('"' + "".join(buf) + '"')
+            i = j + 1
+        elif text.startswith("//", i):
+            j = text.find("\n", i)
+            i = n if j < 0 else j
+        elif text.startswith("/*", i):
+            j = text.find("*/", i + 2)
+            if j < 0:
+                raise ValueError(f"unterminated comment at character {i}")
+            i = j + 2
+        elif c in "]}":
+            k = len(out) - 1
+            while k >= 0 and out[k].isspace():
+                k -= 1
+            if k >= 0 and out[k] == ",":
+                del out[k]
+            out.append(c)
+            i += 1
+        else:
+            m = ident.match(text, i)
+            if m is not None and (i == 0 or not (text[i - 1].isalnum() or text[i - 1] in "._")):
+                word = m.group(0)
+                j = m.end()
+                while j < n and text[j].isspace():
+                    j += 1
+                is_key = j < n and text[j] == ":" and word not in ("true", "false", "null")
+                out.append(f'"{word}"' if is_key else word)
+                i = m.end()
+            else:
+                out.append(c)
+                i += 1
+    return "".join(out)
