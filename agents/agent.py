@@ -75,7 +75,7 @@ from swarm.messages import (
 from swarm.pce.database import CoefficientDatabase, read_database
 from swarm.sensing.model import VelocitySurrogate
 from swarm.sensing.reachable import reach_radius_m
-from swarm.sensing.select import plan_drops
+from swarm.sensing.select import plan_drops, plan_two_step_exact
 
 __all__ = ["Agent", "AgentConfig", "Sensor", "SimSensor"]
 
@@ -410,13 +410,18 @@ class Agent:
             sm = sur.model_sigma(st, cells)
             return jac * (sn / np.sqrt(sn * sn + sm * sm))[:, None, None]
 
-        plan = plan_drops(
-            rows, starts, horizon=h, first_step=t,
+        common = dict(
+            first_step=t,
             radius_m=reach_radius_m(self.cfg.speed_m_s, self.cfg.step_s, self.cfg.tau_s),
             spacing=self._spacing(), shape=(sur.shape[1], sur.shape[2]), k=sur.k,
             prior_info=info, sigma_e=sn, delta=delta, criterion=self.cfg.criterion,
             min_separation_m=self.cfg.min_separation_m,
         )  # fmt: skip
+        if len(team) == 2 and h == 2 and sur.k <= 4 and self.cfg.criterion == "a_opt":
+            # the paper's size: the proven optimum, in well under a second
+            plan = plan_two_step_exact(rows, starts, **common)
+        else:
+            plan = plan_drops(rows, starts, horizon=h, **common)
         me = team.index(self.id)
         c = plan.cells[me, 0]
         return (int(c[0]), int(c[1])), team, plan.cells

@@ -16,7 +16,8 @@ in the process, the in-memory bus in unit tests) and any
 3. :meth:`~GroundStation.tick` re-estimates when new measurements arrived
    and at least ``estimate_period_s`` has passed since the last estimate:
    the MAP estimate on the PCE (:func:`swarm.sensing.inverse.map_estimate`),
-   the set-membership bounds, and the flood predicted at the estimate
+   refined on the flood model itself when the station has the scenario
+   (:func:`swarm.sensing.inverse.refine_on_model`), the set-membership bounds, and the flood predicted at the estimate
    (depth, velocity and flooded mask for every step of the database). The
    estimate is stored, then published with a new version.
 
@@ -42,7 +43,13 @@ from swarm.bus.node import SequenceCounter, Subscription, Transport, database_ch
 from swarm.errors import InputError
 from swarm.messages import Ack, DropEvent, FloodEstimate, Measurement, Message
 from swarm.pce.database import CoefficientDatabase, file_sha256, read_database
-from swarm.sensing.inverse import Observations, map_estimate, membership_bounds
+from swarm.sensing.inverse import (
+    Observations,
+    flood_model_at,
+    map_estimate,
+    membership_bounds,
+    refine_on_model,
+)
 from swarm.sensing.model import VelocitySurrogate
 
 __all__ = ["GroundConfig", "GroundStation"]
@@ -65,10 +72,14 @@ class GroundConfig:
         Depth above which a cell counts as flooded in the published mask.
     database_version : int
         Version announced with the database (>= 1).
+    refine_on_model : bool
+        Refine each estimate on the flood model itself when the station has
+        the scenario (:func:`swarm.sensing.inverse.refine_on_model`).
     """
 
     estimate_period_s: float = 1.0
     model_error_scale: float = 1.0
+    refine_on_model: bool = True
     flood_threshold_m: float = 0.05
     database_version: int = 1
 
@@ -92,9 +103,11 @@ class GroundStation:
         database: str | Path,
         cfg: GroundConfig | None = None,
         *,
+        scenario: Any = None,
         clock: Callable[[], float] = time.time,
     ) -> None:
         self.cfg = cfg or GroundConfig()
+        self.scenario = scenario
         self.cfg.check()
         self.transport = transport
         self.store = store
@@ -233,6 +246,9 @@ class GroundStation:
         obs = self.observations()
         prev = self.estimate.xi if self.estimate is not None else None
         est = map_estimate(self.sur, obs, model_error_scale=self.cfg.model_error_scale, xi0=prev)
+        if self.cfg.refine_on_model and self.scenario is not None and obs.m > 0:
+            starts = [est.xi] + ([prev] if prev is not None else [])
+            est = refine_on_model(flood_model_at(self.scenario, obs), obs, starts)
         bounds = membership_bounds(
             self.sur, obs, est.xi, model_error_scale=self.cfg.model_error_scale
         )

@@ -67,6 +67,51 @@ def _map_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
 
+def _sensing_args(p: argparse.ArgumentParser) -> None:
+    """Flags of ``swarm experiment sensing`` (here: the experiment module is heavy to import)."""
+    p.add_argument("--scenario", default="canyon", help="bundled scenario name or TOML file")
+    p.add_argument("--agents", type=int, default=2)
+    p.add_argument("--horizon", type=int, default=2)
+    p.add_argument("--steps", type=int, default=10)
+    p.add_argument("--seeds", type=int, default=20)
+    p.add_argument("--truth", choices=("model", "pce"), default="model")
+    p.add_argument("--criterion", default="a_opt", help="a_opt (default), d_opt, e_opt or paper")
+    p.add_argument(
+        "--methods", nargs="+", default=["planned", "paper", "random", "lawnmower", "max_variance"]
+    )
+    p.add_argument("--order", type=int, default=2, help="PCE order of the database built")
+    p.add_argument("--members", type=int, default=40)
+    p.add_argument("--database", default=None, help="use this PCE database instead of building")
+    p.add_argument(
+        "--estimator",
+        choices=("pce", "model"),
+        default="pce",
+        help="pce: Gauss-Newton on the surrogate; model: then refine on the flood model itself",
+    )
+    p.add_argument("--delta", type=float, default=0.05, help="velocity error bound, m/s")
+    p.add_argument("--first-step", type=int, default=None)
+    p.add_argument("--starts", default=None, help="start cells 'row,col;row,col'")
+    p.add_argument("--min-separation", type=float, default=0.0, help="metres")
+    p.add_argument(
+        "--retrack",
+        type=float,
+        default=0.0,
+        metavar="M",
+        help="re-measure deployed drifters within M metres of a drop (0: off, the paper)",
+    )
+    p.add_argument(
+        "--model-error-scale",
+        type=float,
+        default=1.0,
+        help="multiply the surrogate's per-cell error (its errors are correlated; 4 calibrates "
+        "the canyon's posterior)",
+    )
+    p.add_argument("--workers", type=int, default=2, help="seeds run in parallel threads")
+    p.add_argument("--out", default=None, help="folder for table.md, results.json and PNGs")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--no-progress", action="store_true")
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="swarm", description="floodswarm: UAV swarm flood sensing")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -89,8 +134,15 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     cov.add_argument("--out", default="out/coverage", help="output folder")
 
-    ground = sub.add_parser("ground", help="ground-station numerics")
-    ground_sub = ground.add_subparsers(dest="what", required=True, parser_class=_Parser)
+    ground = sub.add_parser(
+        "ground",
+        help="the ground-station process (or, with a subcommand, its numerics)",
+        description="Without a subcommand: run the ground station on the bus until SIGINT/SIGTERM.",
+    )
+    from ground_station.process import add_arguments as ground_args
+
+    ground_args(ground)
+    ground_sub = ground.add_subparsers(dest="what", required=False, parser_class=_Parser)
     ens = ground_sub.add_parser(
         "ensemble", help="flood ensemble + PCE fit + hold-out check -> coefficient database"
     )
@@ -111,6 +163,18 @@ def _build_parser() -> argparse.ArgumentParser:
         help="run members in N worker processes (default: threads, the model releases the GIL)",
     )
 
+    sim = sub.add_parser(
+        "sim", help="a whole mission: ground station and agents as processes on loopback"
+    )
+    from swarm.sim import add_arguments as sim_args
+
+    sim_args(sim)
+
+    agent = sub.add_parser("agent", help="one UAV agent process on the bus")
+    from agents.process import add_arguments as agent_args
+
+    agent_args(agent)
+
     exp = sub.add_parser("experiment", help="reproduce the papers' experiments")
     exp_sub = exp.add_subparsers(dest="what", required=True, parser_class=_Parser)
     ecov = exp_sub.add_parser("coverage", help="Tables 1-2 of the coverage paper")
@@ -125,9 +189,7 @@ def _build_parser() -> argparse.ArgumentParser:
     esen = exp_sub.add_parser(
         "sensing", help="Figs. 4-5 of the PCE paper: drop planning against baselines"
     )
-    from swarm.sensing.experiment import add_arguments
-
-    add_arguments(esen)
+    _sensing_args(esen)
     return parser
 
 
@@ -149,6 +211,16 @@ def _join_negative_pairs(argv: Sequence[str]) -> list[str]:
     return out
 
 
+def _logging() -> None:
+    """Log lines on stderr for the long-running processes (SWARM_LOG sets the level)."""
+    import logging
+
+    logging.basicConfig(
+        level=os.environ.get("SWARM_LOG", "WARNING").upper(),
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+    )
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script; returns the exit code."""
     parser = _build_parser()
@@ -160,6 +232,20 @@ def main(argv: Sequence[str] | None = None) -> int:
             result = cli_coverage.run_plan(args)
         elif args.command == "ground" and args.what == "ensemble":
             result = _ground_ensemble(args)
+        elif args.command == "ground" and args.what is None:
+            from ground_station import process as ground_process
+
+            _logging()
+            result = ground_process.run(args)
+        elif args.command == "sim":
+            from swarm import sim as sim_module
+
+            result = sim_module.run(args)
+        elif args.command == "agent":
+            from agents import process as agent_process
+
+            _logging()
+            result = agent_process.run(args)
         elif args.command == "experiment" and args.what == "coverage":
             from swarm.routing import experiment
 

@@ -1,0 +1,145 @@
+"""``swarm ground``: the ground-station process.
+
+Opens the bus (an in-process Zenoh router), the mission store (SQLite) and
+the PCE database (built from the scenario when the data folder has none),
+then runs :class:`~ground_station.service.GroundStation` until SIGINT or
+SIGTERM. On exit it prints a summary (one JSON object with ``--json``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from swarm.errors import InputError
+
+__all__ = ["add_arguments", "ensure_database", "run"]
+
+log = logging.getLogger(__name__)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Flags of ``swarm ground``."""
+    p.add_argument("--mission", default="demo", help="mission id")
+    p.add_argument("--id", default="ground", help="node id of the ground station")
+    p.add_argument(
+        "--listen", action="append", default=None, help="endpoint, e.g. tcp/0.0.0.0:7447"
+    )
+    p.add_argument("--connect", action="append", default=None, help="endpoint of a peer")
+    p.add_argument("--config", default=None, help="bus settings file (JSON5)")
+    p.add_argument("--data-dir", default="ground-data", help="store and database folder")
+    p.add_argument("--scenario", default="canyon", help="scenario the database is built from")
+    p.add_argument("--database", default=None, help="PCE database file (default: build one)")
+    p.add_argument("--members", type=int, default=40)
+    p.add_argument("--order", type=int, default=2)
+    p.add_argument("--estimate-period", type=float, default=1.0, help="s between estimates")
+    p.add_argument("--duration", type=float, default=0.0, help="exit after this many s (0: run)")
+    p.add_argument("--json", action="store_true", help="print one JSON summary on exit")
+
+
+def ensure_database(
+    data_dir: Path, scenario: str, *, members: int, order: int, progress: bool
+) -> Path:
+    """The data folder's database, built from ``scenario`` if it is not there yet."""
+    from swarm.flood.scenario import load_scenario
+    from swarm.pce.build import build_database
+
+    path = data_dir / f"pce-{scenario}-o{order}-m{members}.h5"
+    if not path.exists():
+        build_database(
+            load_scenario(scenario), path, members=members, holdout=10, order=order,
+            progress=progress,
+        )  # fmt: skip
+    return path
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """Run the ground station until a signal (or ``--duration``); return the summary."""
+    from ground_station.service import GroundConfig, GroundStation
+    from ground_station.store import SQLiteStore
+    from swarm.bus.config import BusConfig
+    from swarm.bus.node import BusNode
+
+    data = Path(args.data_dir)
+    data.mkdir(parents=True, exist_ok=True)
+    cfg = BusConfig.from_args(args.listen, args.connect, args.config)
+    db_path = (
+        Path(args.database)
+        if args.database
+        else ensure_database(
+            data, args.scenario, members=args.members, order=args.order, progress=not args.json
+        )
+    )
+    if not db_path.exists():
+        raise InputError(f"--database {db_path}: no such file")
+    stop = threading.Event()
+
+    def _stop(signum: int, _frame: object) -> None:
+        log.info("ground: signal %d, stopping", signum)
+        stop.set()
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    t0 = time.time()
+    store = SQLiteStore(data / "ground.sqlite", args.mission)
+    try:
+        with BusNode(cfg, mission=args.mission, node_id=args.id, role="ground") as node:
+            from swarm.flood.scenario import load_scenario
+
+            ground = GroundStation(
+                node,
+                store,
+                db_path,
+                GroundConfig(estimate_period_s=args.estimate_period),
+                scenario=load_scenario(args.scenario),
+            )
+            ground.start()
+            print(
+                f"ground {args.id}: ready on {', '.join(cfg.listen) or '(no listen)'}", flush=True
+            )
+            while not stop.wait(0.05):
+                ground.tick()
+                if args.duration and time.time() - t0 >= args.duration:
+                    break
+            ground.tick()
+            ground.close()
+            counts = store.counts(args.mission)
+            summary = {
+                "node": args.id,
+                "mission": args.mission,
+                "database": str(db_path),
+                "estimate_version": ground.version,
+                "measurements": counts.measurements,
+                "drops": counts.drops,
+                "estimates": counts.estimates,
+                "duplicates": counts.duplicates,
+                "rejected": ground.rejected,
+                "bus": node.counters.snapshot(),
+                "bad_messages": node.stats.snapshot(),
+                "xi": ground.estimate.xi.tolist() if ground.estimate is not None else None,
+                "cov": ground.estimate.cov.tolist() if ground.estimate is not None else None,
+                "lower": ground.estimate.lower.tolist() if ground.estimate is not None else None,
+                "upper": ground.estimate.upper.tolist() if ground.estimate is not None else None,
+                "drop_cells": [
+                    {"agent": d.message.agent, "step": d.message.step, "cell": list(d.message.cell)}
+                    for d in store.drops(args.mission)
+                ],
+                "measurement_ids": sorted(
+                    m.message.measurement_id for m in store.measurements(args.mission)
+                ),
+                "seconds": time.time() - t0,
+            }
+    finally:
+        store.close()
+    if not args.json:
+        print(
+            f"ground {args.id}: {summary['measurements']} measurements, {summary['drops']} drops,"
+            f" estimate v{summary['estimate_version']}, {summary['duplicates']} duplicates",
+            flush=True,
+        )
+    return summary

@@ -1,0 +1,1 @@
+"""Integration tests: real Zenoh sessions in separate OS processes on loopback."""
