@@ -93,10 +93,16 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
     t0 = time.time()
-    with BusNode(bus_cfg, mission=args.mission, node_id=args.id, role="agent") as node:
+    from swarm.sensing.warmup import warm_up
+
+    log.info("agent %s: planners ready in %.2f s", args.id, warm_up())
+    with BusNode(
+        bus_cfg, mission=args.mission, node_id=args.id, role="agent", announce=False
+    ) as node:
         agent = Agent(node, cfg, sensor)
         try:
             agent.start()
+            node.announce()
             print(f"agent {args.id}: ready", flush=True)
             while not stop.wait(0.02):
                 agent.tick()

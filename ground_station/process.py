@@ -88,7 +88,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     t0 = time.time()
     store = SQLiteStore(data / "ground.sqlite", args.mission)
     try:
-        with BusNode(cfg, mission=args.mission, node_id=args.id, role="ground") as node:
+        with BusNode(
+            cfg, mission=args.mission, node_id=args.id, role="ground", announce=False
+        ) as node:
             from swarm.flood.scenario import load_scenario
 
             ground = GroundStation(
@@ -99,6 +101,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 scenario=load_scenario(args.scenario),
             )
             ground.start()
+            node.announce()  # subscriptions and queryables first, then the liveliness token
             print(
                 f"ground {args.id}: ready on {', '.join(cfg.listen) or '(no listen)'}", flush=True
             )
@@ -125,6 +128,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 "cov": ground.estimate.cov.tolist() if ground.estimate is not None else None,
                 "lower": ground.estimate.lower.tolist() if ground.estimate is not None else None,
                 "upper": ground.estimate.upper.tolist() if ground.estimate is not None else None,
+                "history": ground.history,
                 "drop_cells": [
                     {"agent": d.message.agent, "step": d.message.step, "cell": list(d.message.cell)}
                     for d in store.drops(args.mission)

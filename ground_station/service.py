@@ -43,9 +43,11 @@ from swarm.bus.node import SequenceCounter, Subscription, Transport, database_ch
 from swarm.errors import InputError
 from swarm.messages import Ack, DropEvent, FloodEstimate, Measurement, Message
 from swarm.pce.database import CoefficientDatabase, file_sha256, read_database
+from swarm.sensing.design import criterion
 from swarm.sensing.inverse import (
     Observations,
     flood_model_at,
+    linearised,
     map_estimate,
     membership_bounds,
     refine_on_model,
@@ -126,6 +128,8 @@ class GroundStation:
         self.version = 0
         self.estimate: FloodEstimate | None = None
         self.rejected = 0
+        #: one entry per published estimate: version, time, measurements, xi, bounds, criterion
+        self.history: list[dict[str, Any]] = []
         self._subs: list[Subscription] = []
         self._depth_pce = self.db.pce("depth") if "depth" in self.db.coef else None
 
@@ -252,6 +256,11 @@ class GroundStation:
         bounds = membership_bounds(
             self.sur, obs, est.xi, model_error_scale=self.cfg.model_error_scale
         )
+        crit: float | None = None
+        if obs.m > 0:
+            a, _, _ = linearised(self.sur, obs, est.xi, model_error_scale=0.0)
+            value = criterion("paper", a, delta=obs.bound.reshape(-1))
+            crit = float(value) if np.isfinite(value) else None
         t, ny, nx = self.sur.shape
         cells = np.indices((ny, nx)).reshape(2, -1).T
         vel = np.empty((t, ny, nx, 2), dtype=np.float32)
@@ -278,6 +287,7 @@ class GroundStation:
             "n_measurements": obs.m,
             "physical_mean": mean + std * est.xi,
             "physical_std": std * np.sqrt(np.clip(np.diag(est.cov), 0.0, None)),
+            "_criterion": crit,
         }
 
     def publish_estimate(self) -> FloodEstimate:
@@ -286,6 +296,7 @@ class GroundStation:
             self._dirty = False
             self._last_estimate = self.clock()
         fields = self.compute_estimate()
+        crit = fields.pop("_criterion", None)
         self.version += 1
         msg = FloodEstimate(
             src=self.transport.node_id,
@@ -297,6 +308,17 @@ class GroundStation:
         )
         self.store.add_estimate(msg)
         self.estimate = msg
+        self.history.append(
+            {
+                "version": msg.version,
+                "time": msg.time,
+                "n_measurements": msg.n_measurements,
+                "xi": msg.xi.tolist(),
+                "lower": msg.lower.tolist(),
+                "upper": msg.upper.tolist(),
+                "criterion": crit,
+            }
+        )
         self.transport.publish_reliable(estimate_key(self.mission), msg)
         log.info(
             "ground: estimate v%d from %d measurements: xi = %s",

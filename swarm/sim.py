@@ -52,9 +52,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     """Flags of ``swarm sim``."""
     p.add_argument("--agents", type=int, default=2)
     p.add_argument("--steps", type=int, default=10, help="planning steps of 90 s")
-    p.add_argument("--time-scale", type=float, default=45.0, help="mission s per wall s")
+    p.add_argument(
+        "--time-scale", "--speedup", type=float, default=45.0, help="mission s per wall s"
+    )
     p.add_argument("--scenario", default="canyon")
-    p.add_argument("--truth-seed", type=int, default=0, help="seed of the hidden parameters")
+    p.add_argument(
+        "--truth-seed", "--seed", type=int, default=0, help="seed of the hidden parameters"
+    )
     p.add_argument("--members", type=int, default=40)
     p.add_argument("--order", type=int, default=2)
     p.add_argument("--mission", default="sim")
@@ -193,6 +197,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         for stale in ("ground.sqlite", "ground.sqlite-wal", "ground.sqlite-shm", "outbox.sqlite",
                       "outbox.sqlite-wal", "outbox.sqlite-shm", "progress.json"):  # fmt: skip
             (out / sub / stale).unlink(missing_ok=True)
+    from swarm.sensing.warmup import warm_up
+
+    if progress:
+        print("swarm sim: compiling the planners (cached after the first run)", file=sys.stderr)
+    warm_up()  # the agents then load the kernels from the on-disk cache
     ports = _free_ports(args.agents + 1)
     py = [sys.executable, "-m", "swarm.cli"]
     procs: dict[str, tuple[subprocess.Popen[bytes], Path]] = {}
@@ -272,8 +281,25 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             disagreements += len(set(cells)) - 1
     truth = hidden_parameters(args.truth_seed, len(scenario.priors))
     xi = np.asarray(ground.get("xi") or np.zeros_like(truth))
+    history = ground.get("history", [])
+    per_step = []
+    for s_i in range(args.steps):
+        # the estimate once every measurement of steps 0..s_i was in
+        need = args.agents * (s_i + 1)
+        h = next((e for e in history if e["n_measurements"] >= need), None)
+        per_step.append(h)
     report = {
         "mission": args.mission,
+        "param_truth": truth.tolist(),
+        "param_estimate": xi.tolist(),
+        "param_lower": ground.get("lower"),
+        "param_upper": ground.get("upper"),
+        "criterion_per_step": [h["criterion"] if h else None for h in per_step],
+        "rmse_per_step": [
+            float(np.sqrt(np.mean((np.asarray(h["xi"]) - truth) ** 2))) if h else None
+            for h in per_step
+        ],
+        "lost_measurements": len(set(expected) - set(got)),
         "scenario": scenario.name,
         "agents": args.agents,
         "steps": args.steps,
@@ -288,7 +314,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "estimate_xi": xi.tolist(),
         "param_rmse": float(np.sqrt(np.mean((xi - truth) ** 2))),
         "prior_rmse": float(np.sqrt(np.mean(truth**2))),
-        "ground": {k: v for k, v in ground.items() if k not in ("measurement_ids",)},
+        "ground": {k: v for k, v in ground.items() if k not in ("measurement_ids", "history")},
+        "estimates": history,
         "agent_reports": {
             a: {k: v for k, v in r.items() if k != "plans"} for a, r in agent_reports.items()
         },
@@ -300,7 +327,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         _picture(db_path, ground, out, first, args.steps)
     except SwarmError:
         pass
-    md = _markdown(report)
+    md = _markdown(report, per_step)
     (out / "report.md").write_text(md)
     if not args.json:
         print(md, end="")
@@ -315,10 +342,28 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     return report
 
 
-def _markdown(r: dict[str, Any]) -> str:
+def _markdown(r: dict[str, Any], per_step: list[dict[str, Any] | None]) -> str:
     def vec(v: list[float]) -> str:
         return "[" + ", ".join(f"{x:+.2f}" for x in v) + "]"
 
+    rows = []
+    truth = np.asarray(r["param_truth"])
+    for i, h in enumerate(per_step):
+        if h is None:
+            rows.append(f"| {i + 1} | - | - | - | - |")
+            continue
+        inside = np.all((np.asarray(h["lower"]) <= truth) & (truth <= np.asarray(h["upper"])))
+        crit = "n/a" if h["criterion"] is None else f"{h['criterion']:.3g}"
+        rows.append(
+            f"| {i + 1} | v{h['version']} ({h['n_measurements']}) | {vec(h['xi'])} "
+            f"| {r['rmse_per_step'][i]:.3f} | {crit} | {'yes' if inside else 'no'} |"
+        )
+    table = (
+        "\n| step | estimate (measurements) | parameters (prior SD) | RMSE | paper criterion "
+        "| truth inside the set-membership box |\n|---|---|---|---|---|---|\n"
+        + "\n".join(rows)
+        + "\n"
+    )
     return (
         f"# swarm sim: {r['agents']} agents x {r['steps']} steps on {r['scenario']}\n\n"
         f"- mission time {r['steps'] * 90 / 60:.1f} min in {r['wall_s']:.1f} s wall "
@@ -329,5 +374,5 @@ def _markdown(r: dict[str, Any]) -> str:
         f"- final estimate v{r['estimate_version']}: parameters (prior SDs) {vec(r['estimate_xi'])}"
         f", truth {vec(r['truth_xi'])}\n"
         f"- parameter RMSE {r['param_rmse']:.3f} prior SD (the prior mean's: {r['prior_rmse']:.3f})\n"
-        f"- artifacts: {', '.join(r['artifacts'])}\n"
+        f"- artifacts: {', '.join(r['artifacts'])}\n" + table
     )

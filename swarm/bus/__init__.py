@@ -6,10 +6,16 @@
   :func:`~swarm.messages.encode`, :func:`~swarm.messages.decode` and
   :class:`~swarm.messages.DecodeStats` (bad payloads counted and dropped).
 
-Still to come: the Zenoh config helper (every node a router), the transport
-interface with its in-memory stand-in, reliable channels (advanced
-publisher/subscriber, de-duplication by source and sequence number), chunked
-database transfer, relay and link monitoring.
+- :mod:`swarm.bus.config`: the Zenoh configuration in one place (every node a
+  router, explicit endpoints, lease 1 s, shared memory off).
+- :mod:`swarm.bus.node`: :class:`~swarm.bus.node.BusNode` (one Zenoh session:
+  best-effort state, reliable events and estimates, de-duplication, queryable
+  database chunks, liveliness, the link monitor) and the
+  :class:`~swarm.bus.node.Transport` protocol processes depend on.
+- :mod:`swarm.bus.memory`: the in-memory transport of unit tests.
+
+Only the key space is re-exported here, so that importing it does not load
+Zenoh.
 
 Errors: :class:`~swarm.bus.keys.KeyExprError` (an :class:`~swarm.errors.InputError`)
 for ids and keys outside the key space.
