@@ -151,6 +151,7 @@ class AgentConfig:
     state_hz: float = 2.0
     peer_timeout_s: float = 3.0
     ground_id: str = "ground"
+    max_clock_skew_s: float = 1.0
 
     def check(self) -> None:
         """InputError naming the first bad setting."""
@@ -196,6 +197,10 @@ class Agent:
         self.done_step = -1
         self._last_state = -np.inf
         self.events: list[str] = []
+        self._skew_warned: set[str] = set()
+        #: largest |local clock - sender's stamp| seen per source, s (a lower bound of the skew
+        #: plus the delivery delay)
+        self.skew: dict[str, float] = {}
         #: (step, team, joint plan (j, h, 2)) of every step flown by this process
         self.plans: list[tuple[int, list[str], NDArray[np.int64]]] = []
         self._load_progress()
@@ -255,8 +260,26 @@ class Agent:
         return self.done_step >= self.cfg.steps - 1 and self.outbox.depth() == 0
 
     # ------------------------------------------------------------------ handlers
+    def _check_clock(self, msg: Message) -> None:
+        """Warn once per source whose stamps disagree with this clock by more than allowed.
+
+        Joint planning picks the estimate published before each step's start,
+        so every agent's clock must agree with the ground's to well under a step.
+        """
+        d = abs(self.clock() - msg.time)
+        if d > self.skew.get(msg.src, 0.0):
+            self.skew[msg.src] = d
+        if d > self.cfg.max_clock_skew_s and msg.src not in self._skew_warned:
+            self._skew_warned.add(msg.src)
+            log.warning(
+                "agent %s: clock of %s differs by %.2f s (> max_clock_skew_s %.2f): "
+                "synchronise the clocks (NTP) or joint plans may diverge",
+                self.id, msg.src, d, self.cfg.max_clock_skew_s,
+            )  # fmt: skip
+
     def _on_estimate(self, key: str, msg: Message) -> None:
         if isinstance(msg, FloodEstimate):
+            self._check_clock(msg)
             with self._lock:
                 if self.estimate is None or msg.version > self.estimate.version:
                     self.estimate = msg
@@ -287,6 +310,7 @@ class Agent:
 
     def _on_state(self, key: str, msg: Message) -> None:
         if isinstance(msg, AgentState) and msg.agent != self.id:
+            self._check_clock(msg)
             with self._lock:
                 self.peers[msg.agent] = (msg, self.clock())
                 if msg.mode == "idle":

@@ -122,3 +122,21 @@ def test_restarted_agent_resumes_from_its_queue(tmp_path: Path, database: Path) 
     ids = [m.message.measurement_id for m in store.measurements(MISSION)]
     assert sorted(ids) == [f"uav1-m{s}" for s in range(4)]
     assert again.finished()
+
+
+def test_clock_skew_is_warned_once(
+    tmp_path: Path, database: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    clock = Clock()
+    _bus, _store, _ground, agents = _mission(tmp_path, database, clock, ["uav1", "uav2"])
+    skewed = Clock(clock.t + 5.0)
+    agents["uav2"].clock = skewed  # uav2's clock runs 5 s ahead
+    with caplog.at_level("WARNING", logger="agents.agent"):
+        for _ in range(6):
+            clock.t += 0.25
+            skewed.t = clock.t + 5.0
+            for a in agents.values():
+                a.tick()
+    warned = [r for r in caplog.records if "clock of uav2" in r.getMessage()]
+    assert len(warned) == 1 and agents["uav1"].skew["uav2"] >= 4.9
+    assert "clock of uav1" in " ".join(r.getMessage() for r in caplog.records)
