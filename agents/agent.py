@@ -198,6 +198,11 @@ class Agent:
         self._last_state = -np.inf
         self.events: list[str] = []
         self._skew_warned: set[str] = set()
+        #: legs flown and flooded ground inspected, geodesic against straight legs
+        self.coverage: dict[str, float] = dict.fromkeys(
+            ("legs", "geodesic_legs", "distance_m", "flooded_cells", "straight_distance_m",
+             "straight_flooded_cells"), 0.0,
+        )  # fmt: skip
         #: largest |local clock - sender's stamp| seen per source, s (a lower bound of the skew
         #: plus the delivery delay)
         self.skew: dict[str, float] = {}
@@ -450,6 +455,32 @@ class Agent:
         c = plan.cells[me, 0]
         return (int(c[0]), int(c[1])), team, plan.cells
 
+    def _fly_leg(self, step: int, t: int, cell: tuple[int, int]) -> None:
+        """The leg to the drop: the geodesic over the estimated flood when it fits the reach.
+
+        Counts the flooded cells inspected on the way, and what the straight
+        leg would have inspected (:func:`swarm.routing.legs.plan_leg`).
+        """
+        est = self._estimate_for(step) or self.estimate
+        if est is None or self.db is None or self.cell == cell:
+            return
+        from swarm.routing.legs import plan_leg
+
+        flooded = np.asarray(est.flooded[min(t - est.first_step, est.flooded.shape[0] - 1)], bool)
+        budget = reach_radius_m(self.cfg.speed_m_s, self.cfg.step_s, self.cfg.tau_s)
+        try:
+            leg = plan_leg(flooded, self.cell, cell, self._spacing(), budget_m=budget)
+        except SwarmError as exc:  # a bad estimate must not stop the mission
+            log.warning("agent %s: no leg for step %d: %s", self.id, step, exc)
+            return
+        c = self.coverage
+        c["legs"] += 1
+        c["geodesic_legs"] += int(leg.geodesic)
+        c["distance_m"] += leg.length_m
+        c["flooded_cells"] += leg.flooded_cells
+        c["straight_distance_m"] += leg.straight_length_m
+        c["straight_flooded_cells"] += leg.straight_flooded_cells
+
     def fly_step(self, step: int) -> None:
         """Plan, announce the intent, drop, measure; events go through the outbox."""
         cell, team, cells = self.plan(step)
@@ -489,6 +520,7 @@ class Agent:
             key = (drop_key if kind == "drop" else measurement_key)(m, self.id)
             self.t.publish_reliable(key, msg)
             self.outbox.mark_sent([mid], now, kind=kind)
+        self._fly_leg(step, t, cell)
         self.cell = cell
         with self._lock:
             self.drops.setdefault(self.id, {})[t] = cell

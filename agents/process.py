@@ -119,6 +119,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 "queued": agent.outbox.depth(),
                 "finished": agent.finished(),
                 "estimate_version": agent.estimate.version if agent.estimate else 0,
+                "coverage": agent.coverage,
                 "plans": [
                     {"step": s, "team": team, "cells": cells.tolist()}
                     for s, team, cells in agent.plans

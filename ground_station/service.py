@@ -251,7 +251,7 @@ class GroundStation:
         prev = self.estimate.xi if self.estimate is not None else None
         est = map_estimate(self.sur, obs, model_error_scale=self.cfg.model_error_scale, xi0=prev)
         if self.cfg.refine_on_model and self.scenario is not None and obs.m > 0:
-            starts = [est.xi] + ([prev] if prev is not None else [])
+            starts = [est.xi, np.zeros(self.sur.k)] + ([prev] if prev is not None else [])
             est = refine_on_model(flood_model_at(self.scenario, obs), obs, starts)
         bounds = membership_bounds(
             self.sur, obs, est.xi, model_error_scale=self.cfg.model_error_scale

@@ -300,6 +300,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             for h in per_step
         ],
         "lost_measurements": len(set(expected) - set(got)),
+        "legs": {a: r.get("coverage", {}) for a, r in agent_reports.items()},
         "scenario": scenario.name,
         "agents": args.agents,
         "steps": args.steps,
@@ -374,5 +375,15 @@ def _markdown(r: dict[str, Any], per_step: list[dict[str, Any] | None]) -> str:
         f"- final estimate v{r['estimate_version']}: parameters (prior SDs) {vec(r['estimate_xi'])}"
         f", truth {vec(r['truth_xi'])}\n"
         f"- parameter RMSE {r['param_rmse']:.3f} prior SD (the prior mean's: {r['prior_rmse']:.3f})\n"
-        f"- artifacts: {', '.join(r['artifacts'])}\n" + table
+        + "".join(
+            f"- {a}: {int(c.get('geodesic_legs', 0))} of {int(c.get('legs', 0))} legs along the "
+            f"geodesic, {int(c.get('flooded_cells', 0))} flooded cells inspected in "
+            f"{c.get('distance_m', 0) / 1000:.2f} km (straight legs: "
+            f"{int(c.get('straight_flooded_cells', 0))} in "
+            f"{c.get('straight_distance_m', 0) / 1000:.2f} km)\n"
+            for a, c in sorted(r["legs"].items())
+            if c
+        )
+        + f"- artifacts: {', '.join(r['artifacts'])}\n"
+        + table
     )

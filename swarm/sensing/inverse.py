@@ -185,44 +185,67 @@ def refine_on_model(
     iterations: int = 4,
     fd_step: float = 0.05,
     box: float = 4.0,
+    workers: int = 2,
 ) -> Estimate:
     """Levenberg-Marquardt MAP estimate on the flood model itself (prior N(0, I)).
 
     The ground station can run the model, so the surrogate's bias need not
-    stay in the estimate: start from the best of ``starts`` (e.g. the PCE
-    estimate and the previous refined one), forward-difference Jacobians of
-    the model (k + 1 runs per iteration), steps accepted only when they lower
-    the objective sum((y - model) / sigma)^2 + |xi|^2. The covariance is the
-    Gauss-Newton one at the result. On the canyon with the model as truth
-    this was the most accurate estimator for every drop strategy (20 seeds:
-    median RMSE 0.37-0.39 prior SD against 0.46-0.63 on the PCE alone).
+    stay in the estimate. From each of ``starts`` (e.g. the PCE estimate, the
+    previous refined one and the prior mean; in parallel threads, the model
+    releases the GIL): forward-difference Jacobians of the model (k + 1 runs
+    per iteration), steps accepted only when they lower the objective
+    sum((y - model) / sigma)^2 + |xi|^2. The best end point wins; the
+    covariance is the Gauss-Newton one there. Rain rate and roughness trade
+    off along a ridge of this objective, so single starts stall at different
+    points of it.
     """
     if obs.m == 0:
         raise InputError("refine_on_model needs at least one measurement")
+    cands = [np.clip(np.asarray(s, dtype=np.float64).reshape(-1), -box, box) for s in starts]
+    if not cands:
+        raise InputError("refine_on_model needs a starting point")
+    if len(cands) == 1 or workers <= 1:
+        results = [_lm(model, obs, x, iterations, fd_step, box) for x in cands]
+    else:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=min(workers, len(cands))) as ex:
+            results = list(ex.map(lambda x: _lm(model, obs, x, iterations, fd_step, box), cands))
+    _, xi, cov = min(results, key=lambda r: r[0])
+    return Estimate(xi=xi, cov=cov, regularised=True, condition=float("nan"))
+
+
+def _lm(
+    model: ModelFn,
+    obs: Observations,
+    x0: NDArray[np.float64],
+    iterations: int,
+    fd_step: float,
+    box: float,
+) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
+    """(objective, xi, covariance) of one Levenberg-Marquardt run from ``x0``."""
     y = obs.y.reshape(-1)
     sn = (obs.bound / np.sqrt(3.0)).reshape(-1)
+    w = 1.0 / (sn * sn)
+    k = x0.shape[0]
 
     def objective(x: NDArray[np.float64], pred: NDArray[np.float64]) -> float:
         return float((((y - pred) / sn) ** 2).sum() + (x * x).sum())
 
-    cands = [np.clip(np.asarray(s, dtype=np.float64).reshape(-1), -box, box) for s in starts]
-    if not cands:
-        raise InputError("refine_on_model needs a starting point")
-    k = cands[0].shape[0]
-    evals = [(objective(x, p), x, p) for x in cands for p in [model(x).reshape(-1)]]
-    best, xi, pred = min(evals, key=lambda e: e[0])
+    xi = x0.copy()
+    pred = model(xi).reshape(-1)
+    best = objective(xi, pred)
     lam = 1e-2
     jac = np.zeros((y.shape[0], k))
 
-    def jacobian(x: NDArray[np.float64], p0: NDArray[np.float64]) -> None:
+    def jacobian() -> None:
         for q in range(k):
             e = np.zeros(k)
             e[q] = fd_step
-            jac[:, q] = (model(x + e).reshape(-1) - p0) / fd_step
+            jac[:, q] = (model(xi + e).reshape(-1) - pred) / fd_step
 
-    jacobian(xi, pred)
+    jacobian()
     for _ in range(iterations):
-        w = 1.0 / (sn * sn)
         f = (jac * w[:, None]).T @ jac + np.eye(k)
         g = (jac * w[:, None]).T @ (y - pred) - xi
         improved = False
@@ -239,10 +262,9 @@ def refine_on_model(
             lam *= 4.0
         if not improved:
             break
-        jacobian(xi, pred)
-    w = 1.0 / (sn * sn)
+        jacobian()
     cov = np.linalg.inv((jac * w[:, None]).T @ jac + np.eye(k))
-    return Estimate(xi=xi, cov=0.5 * (cov + cov.T), regularised=True, condition=float("nan"))
+    return best, xi, 0.5 * (cov + cov.T)
 
 
 def flood_model_at(scenario: Any, obs: Observations) -> ModelFn:
