@@ -466,7 +466,8 @@ class Agent:
             return
         from swarm.routing.legs import plan_leg
 
-        flooded = np.asarray(est.flooded[min(t - est.first_step, est.flooded.shape[0] - 1)], bool)
+        idx = int(np.clip(t - est.first_step, 0, est.flooded.shape[0] - 1))
+        flooded = np.asarray(est.flooded[idx], dtype=bool)
         budget = reach_radius_m(self.cfg.speed_m_s, self.cfg.step_s, self.cfg.tau_s)
         try:
             leg = plan_leg(flooded, self.cell, cell, self._spacing(), budget_m=budget)

@@ -17,9 +17,11 @@ in the process, the in-memory bus in unit tests) and any
    and at least ``estimate_period_s`` has passed since the last estimate:
    the MAP estimate on the PCE (:func:`swarm.sensing.inverse.map_estimate`),
    refined on the flood model itself when the station has the scenario
-   (:func:`swarm.sensing.inverse.refine_on_model`), the set-membership bounds, and the flood predicted at the estimate
-   (depth, velocity and flooded mask for every step of the database). The
-   estimate is stored, then published with a new version.
+   (:func:`swarm.sensing.inverse.refine_on_model`), the set-membership
+   bounds, and the flood predicted at the estimate: depth, velocity and
+   flooded mask from the latest measured step to the database's last (older
+   steps are of no use to a planner, and they would double the payload).
+   The estimate is stored, then published with a new version.
 
 Handlers run in the bus's threads; one lock guards the service's state.
 A handler's failure is logged and counted by the bus, never fatal.
@@ -262,15 +264,17 @@ class GroundStation:
             value = criterion("paper", a, delta=obs.bound.reshape(-1))
             crit = float(value) if np.isfinite(value) else None
         t, ny, nx = self.sur.shape
+        # the flood from the latest measured step on: what the agents still plan over
+        first = int(obs.steps.max()) if obs.m > 0 else 0
         cells = np.indices((ny, nx)).reshape(2, -1).T
-        vel = np.empty((t, ny, nx, 2), dtype=np.float32)
-        for s in range(t):
+        vel = np.empty((t - first, ny, nx, 2), dtype=np.float32)
+        for s in range(first, t):
             v, _ = self.sur.at(est.xi, s, cells)
-            vel[s] = v.reshape(ny, nx, 2)
+            vel[s - first] = v.reshape(ny, nx, 2)
         if self._depth_pce is not None:
-            depth = np.maximum(self._depth_pce.evaluate(est.xi), 0.0).astype(np.float32)
+            depth = np.maximum(self._depth_pce.evaluate(est.xi)[first:], 0.0).astype(np.float32)
         else:
-            depth = np.zeros((t, ny, nx), dtype=np.float32)
+            depth = np.zeros((t - first, ny, nx), dtype=np.float32)
         mean = np.array([p.mean for p in self.db.priors])
         std = np.array([p.std for p in self.db.priors])
         return {
@@ -280,7 +284,7 @@ class GroundStation:
             "cov": 0.5 * (est.cov + est.cov.T),
             "lower": bounds.lower,
             "upper": bounds.upper,
-            "first_step": 0,
+            "first_step": first,
             "depth": depth,
             "velocity": vel,
             "flooded": depth > self.cfg.flood_threshold_m,
