@@ -198,6 +198,8 @@ class Agent:
         self._last_state = -np.inf
         self.events: list[str] = []
         self._skew_warned: set[str] = set()
+        self._last_link = "unknown"
+        self._started = clock()
         #: legs flown and flooded ground inspected, geodesic against straight legs
         self.coverage: dict[str, float] = dict.fromkeys(
             ("legs", "geodesic_legs", "distance_m", "flooded_cells", "straight_distance_m",
@@ -283,8 +285,8 @@ class Agent:
             )  # fmt: skip
 
     def _on_estimate(self, key: str, msg: Message) -> None:
+        # no clock check here: a late joiner gets the last estimate from the cache, old by design
         if isinstance(msg, FloodEstimate):
-            self._check_clock(msg)
             with self._lock:
                 if self.estimate is None or msg.version > self.estimate.version:
                     self.estimate = msg
@@ -311,6 +313,7 @@ class Agent:
 
     def _on_ack(self, key: str, msg: Message) -> None:
         if isinstance(msg, Ack) and msg.agent == self.id:
+            self._check_clock(msg)
             self.outbox.ack(msg.ids, kind=msg.kind)
 
     def _on_state(self, key: str, msg: Message) -> None:
@@ -342,7 +345,9 @@ class Agent:
         for item in self.outbox.due(now, limit=50):
             self._resend(item.kind, item.payload, now)
         s = self.mission_step(now)
-        if self.done_step < s < self.cfg.steps:
+        # a (re)started agent first listens for its peers' states, or it would plan alone
+        listening = now - self._started < min(2.0 / self.cfg.state_hz, self.cfg.peer_timeout_s)
+        if self.done_step < s < self.cfg.steps and not listening:
             self.fly_step(s)
 
     def _resend(self, kind: str, payload: bytes, now: float) -> None:
@@ -364,6 +369,9 @@ class Agent:
         """The agent's state on ``agent/<id>/state`` (best effort)."""
         hx, hy = self._spacing()
         link = self.t.link_state(self.cfg.ground_id)
+        if link != self._last_link:
+            log.info("agent %s: ground link %s -> %s", self.id, self._last_link, link)
+            self._last_link = link
         st = AgentState(
             src=self.id, seq=self._seq(), time=self.clock(), mission=self.mission,
             agent=self.id, x_m=(self.cell[1] + 0.5) * hx, y_m=(self.cell[0] + 0.5) * hy,

@@ -128,16 +128,23 @@ def parse_endpoint(endpoint: object, *, what: str = "endpoint", listen: bool = F
     return endpoint
 
 
-def zenoh_id(mission: str, node_id: str) -> str:
-    """The Zenoh session id of a node: a hash of mission and node id, as Zenoh's hex form.
+def zenoh_id(mission: str, node_id: str, boot: str = "") -> str:
+    """The Zenoh session id of a node: a hash of mission, node id and boot nonce.
 
-    Deriving the Zenoh id from the node id lets any node tell which transport
-    (a Zenoh id) belongs to which swarm node without an extra handshake.
+    A node draws a fresh ``boot`` nonce on every start. With the same id on
+    every start, a restarted node's reliable publishers are the same
+    sources to zenoh-ext with their sequence numbers back at 0, and
+    advanced subscribers silently drop everything up to the old run's last
+    number (estimates and acks ignored after a ground restart). Peers learn a
+    node's id from its liveliness token (:func:`swarm.bus.keys.alive_key`).
 
     Parameters
     ----------
     mission, node_id : str
         Ids (:data:`swarm.messages.ID_PATTERN`).
+    boot : str
+        The start's nonce ("" gives the id peers assume for a node whose token
+        carries none).
 
     Returns
     -------
@@ -152,7 +159,8 @@ def zenoh_id(mission: str, node_id: str) -> str:
     for name, value in (("mission", mission), ("node id", node_id)):
         if not is_valid_id(value):
             raise BusConfigError(f"{name} {value!r} is not an id (1 to 64 of A-Z a-z 0-9 _ -)")
-    digest = hashlib.blake2b(f"{mission}/{node_id}".encode(), digest_size=16).hexdigest()
+    text = f"{mission}/{node_id}" + (f"/{boot}" if boot else "")
+    digest = hashlib.blake2b(text.encode(), digest_size=16).hexdigest()
     return digest.lstrip("0") or "1"
 
 

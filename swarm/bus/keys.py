@@ -77,6 +77,7 @@ ROLES = frozenset({"ground", "agent", "world"})
 
 _SHA_RE = re.compile(r"[0-9a-f]{64}")
 _INDEX_RE = re.compile(r"0|[1-9][0-9]{0,18}")
+_ZID_RE = re.compile(r"[1-9a-f][0-9a-f]{0,31}")
 _INDEX_MAX = 2**63 - 1
 _T = TypeVar("_T")
 
@@ -121,7 +122,7 @@ _PARTS: dict[Topic, frozenset[str]] = {
     Topic.PLAN: frozenset({"node"}),
     Topic.DROP: frozenset({"node"}),
     Topic.MEASUREMENT: frozenset({"node"}),
-    Topic.ALIVE: frozenset({"role", "node"}),
+    Topic.ALIVE: frozenset({"role", "node", "zid"}),
 }
 _AGENT_TOPICS = {
     "state": Topic.STATE,
@@ -186,6 +187,9 @@ class Key:
         Database file hash of a chunk key.
     index : int or None
         Chunk index of a chunk key.
+    zid : str or None
+        Zenoh session id in a liveliness token (optional): how peers map a
+        node to its transports, fresh on every start of the node.
     """
 
     mission: str
@@ -194,10 +198,11 @@ class Key:
     role: str | None = None
     sha256: str | None = None
     index: int | None = None
+    zid: str | None = None
 
     def __post_init__(self) -> None:
         used = _PARTS[self.topic]
-        for part in ("node", "role", "sha256", "index"):
+        for part in ("node", "role", "sha256", "index", "zid"):
             if part not in used and getattr(self, part) is not None:
                 raise KeyExprError(f"{part}: not part of a {self.topic.name} key")
         str(self)  # validates every part the topic needs
@@ -213,7 +218,7 @@ class Key:
         if t is Topic.ACK:
             return ack_key(m, _need(self.node, "node"))
         if t is Topic.ALIVE:
-            return alive_key(m, _need(self.role, "role"), _need(self.node, "node"))
+            return alive_key(m, _need(self.role, "role"), _need(self.node, "node"), self.zid)
         return agent_key(m, _need(self.node, "node"), t)
 
     @property
@@ -295,16 +300,27 @@ def agents_selector(mission: str, topic: Topic | str) -> str:
     return f"{_base(mission)}/agent/*/{_agent_topic(topic)}"
 
 
-def alive_key(mission: str, role: str, node: str) -> str:
-    """``swarm/<mission>/alive/<role>/<node>``: a node's liveliness token."""
-    return f"{_base(mission)}/alive/{_id(role, 'role')}/{_id(node, 'node')}"
+def alive_key(mission: str, role: str, node: str, zid: str | None = None) -> str:
+    """``swarm/<mission>/alive/<role>/<node>[/<zid>]``: a node's liveliness token.
+
+    ``zid`` (the node's Zenoh session id, lowercase hex) lets peers map the
+    node to its transports; a node draws a new one on every start.
+    """
+    key = f"{_base(mission)}/alive/{_id(role, 'role')}/{_id(node, 'node')}"
+    return key if zid is None else f"{key}/{_zid(zid)}"
 
 
 def alive_selector(mission: str, role: str | None = None) -> str:
-    """Liveliness of every node (``.../alive/**``) or of one role (``.../alive/<role>/*``)."""
+    """Liveliness of every node (``.../alive/**``) or of one role (``.../alive/<role>/**``)."""
     if role is None:
         return f"{_base(mission)}/alive/**"
-    return f"{_base(mission)}/alive/{_id(role, 'role')}/*"
+    return f"{_base(mission)}/alive/{_id(role, 'role')}/**"
+
+
+def _zid(value: object) -> str:
+    if not isinstance(value, str) or _ZID_RE.fullmatch(value) is None:
+        raise KeyExprError(f"zid {value!r} is not a Zenoh id (1 to 32 lowercase hex digits)")
+    return value
 
 
 def mission_selector(mission: str) -> str:
@@ -356,6 +372,9 @@ def parse_key(key: str) -> Key:
     elif head == "agent":
         if len(rest) == 3 and rest[2] in _AGENT_TOPICS:
             return Key(mission, _AGENT_TOPICS[rest[2]], node=_id(rest[1], "agent"))
-    elif head == "alive" and len(rest) == 3:
-        return Key(mission, Topic.ALIVE, role=_id(rest[1], "role"), node=_id(rest[2], "node"))
+    elif head == "alive" and len(rest) in (3, 4):
+        zid = _zid(rest[3]) if len(rest) == 4 else None
+        return Key(
+            mission, Topic.ALIVE, role=_id(rest[1], "role"), node=_id(rest[2], "node"), zid=zid
+        )
     raise KeyExprError(f"key {key!r} is not in the swarm's key space")

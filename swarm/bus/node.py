@@ -54,6 +54,7 @@ import hashlib
 import logging
 import math
 import queue
+import secrets
 import threading
 import time
 from collections import OrderedDict, deque
@@ -515,7 +516,8 @@ class LinkMonitor:
     """How each peer is reached: ``"direct"``, ``"relayed"`` or ``"lost"``.
 
     ``"direct"``: this node has an open transport to the peer's Zenoh id
-    (:func:`swarm.bus.config.zenoh_id` of the peer's node id); the transport
+    (learnt from the peer's liveliness token; :func:`swarm.bus.config.zenoh_id`
+    of the peer's node id for a token without one); the transport
     events listener reports a cut link once its lease runs out (about 1 s).
     ``"relayed"``: no direct transport, but the peer's liveliness token is
     seen, so routers relay for it. ``"lost"``: neither.
@@ -569,6 +571,8 @@ class LinkMonitor:
             if sample.kind == zenoh.SampleKind.PUT:
                 roles.add(parsed.role)
                 self._known.add(parsed.node)
+                if parsed.zid is not None:
+                    self._zids[parsed.node] = parsed.zid  # this start's id
             else:
                 roles.discard(parsed.role)
                 if not roles:
@@ -732,7 +736,9 @@ class BusNode:
         ring_size: int = 256,
         fifo_size: int = 65536,
     ) -> None:
-        self._token_key = alive_key(mission, role, node_id)  # validates the ids
+        alive_key(mission, role, node_id)  # validates the ids
+        self._zid = zenoh_id(mission, node_id, secrets.token_hex(8))
+        self._token_key = alive_key(mission, role, node_id, self._zid)
         if not math.isfinite(heartbeat_s) or heartbeat_s <= 0:
             raise ValueError(f"heartbeat_s: {heartbeat_s} is not > 0")
         if not math.isfinite(first_match_s) or first_match_s < 0:
@@ -762,7 +768,7 @@ class BusNode:
         self._reliable_ready: dict[str, threading.Event] = {}
         self._handles: list[_Handle] = []
         self._token: zenoh.LivelinessToken | None = None
-        self._session = open_session(config, zid=zenoh_id(mission, node_id))
+        self._session = open_session(config, zid=self._zid)
         try:
             self._links = LinkMonitor(self._session, mission, node_id=node_id)
             if announce:
@@ -916,7 +922,9 @@ class BusNode:
             lambda status: matched.set() if status.matching else None
         )
         try:
-            return pub.matching_status or matched.wait(timeout)
+            # matching_status is a MatchingStatus object (always truthy), not a bool
+            status: Any = pub.matching_status
+            return bool(status.matching) or matched.wait(timeout)
         finally:
             listener.undeclare()
 

@@ -74,6 +74,13 @@ CASES: list[tuple[str, str, Topic, dict[str, Any], type | None]] = [
         Measurement,
     ),
     (
+        alive_key("m1", "agent", "uav-1", "1f3a9c"),
+        "swarm/m1/alive/agent/uav-1/1f3a9c",
+        Topic.ALIVE,
+        {"role": "agent", "node": "uav-1", "zid": "1f3a9c"},
+        None,
+    ),
+    (
         alive_key("m1", "ground", "gs"),
         "swarm/m1/alive/ground/gs",
         Topic.ALIVE,
@@ -113,7 +120,7 @@ def test_selectors() -> None:
     assert agents_selector("m", Topic.STATE) == "swarm/m/agent/*/state"
     assert agents_selector("m", "measurement") == "swarm/m/agent/*/measurement"
     assert alive_selector("m") == "swarm/m/alive/**"
-    assert alive_selector("m", "agent") == "swarm/m/alive/agent/*"
+    assert alive_selector("m", "agent") == "swarm/m/alive/agent/**"
     assert chunks_selector("m", SHA) == f"swarm/m/ground/pce/{SHA}/*"
     assert mission_selector("m") == "swarm/m/**"
     with pytest.raises(KeyExprError):
@@ -197,7 +204,9 @@ def test_chunk_key_rejects_bad_parts(sha: Any, index: Any) -> None:
         "swarm/m1/agent/a/state/x",
         "swarm/m1/agent//state",
         "swarm/m1/alive/agent",
-        "swarm/m1/alive/agent/a/b",
+        "swarm/m1/alive/agent/a/b/c",
+        "swarm/m1/alive/agent/a/0ab",
+        "swarm/m1/alive/agent/a/XYZ",
         "swarm/m1/alive/**",
         "swarm/m1/alive/agent/a?b",
         "swarm/m1/world/truth",
