@@ -199,6 +199,8 @@ class Agent:
         self.events: list[str] = []
         self._skew_warned: set[str] = set()
         self._last_link = "unknown"
+        self._pending_announce: DatabaseAnnounce | None = None
+        self._last_fetch_try = -np.inf
         self._started = clock()
         #: legs flown and flooded ground inspected, geodesic against straight legs
         self.coverage: dict[str, float] = dict.fromkeys(
@@ -306,7 +308,9 @@ class Agent:
             db = read_database(path)
         except SwarmError as exc:
             log.warning("agent %s: database %s not usable: %s", self.id, msg.sha256[:12], exc)
+            self._pending_announce = msg  # tick() tries again
             return
+        self._pending_announce = None
         with self._lock:
             self.db, self.sur, self.db_sha = db, VelocitySurrogate(db), msg.sha256
         self.events.append(f"database {msg.sha256[:12]}")
@@ -342,6 +346,9 @@ class Agent:
         if now - self._last_state >= 1.0 / self.cfg.state_hz:
             self._last_state = now
             self.publish_state()
+        if self._pending_announce is not None and now - self._last_fetch_try >= 2.0:
+            self._last_fetch_try = now
+            self._on_announce("", self._pending_announce)
         for item in self.outbox.due(now, limit=50):
             self._resend(item.kind, item.payload, now)
         s = self.mission_step(now)

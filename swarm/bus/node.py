@@ -1385,7 +1385,11 @@ def fetch_database(
     """
     mission, sha, n = announce.mission, announce.sha256, announce.n_chunks
     got: dict[int, bytes] = {}
-    for _ in range(retries + 1):
+    for attempt in range(retries + 1):
+        if attempt:
+            # a query no known queryable matches returns empty at once: give the
+            # queryable's declaration time to arrive (it may trail the liveliness token)
+            time.sleep(min(0.25 * 2 ** (attempt - 1), 2.0))
         for i in range(n):
             if i in got:
                 continue

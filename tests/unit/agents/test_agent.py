@@ -140,3 +140,27 @@ def test_clock_skew_is_warned_once(
     warned = [r for r in caplog.records if "clock of uav2" in r.getMessage()]
     assert len(warned) == 1 and agents["uav1"].skew["uav2"] >= 4.9
     assert "clock of uav1" in " ".join(r.getMessage() for r in caplog.records)
+
+
+def test_database_fetch_is_retried_until_it_is_served(tmp_path: Path, database: Path) -> None:
+    from swarm.bus.keys import database_key
+    from swarm.bus.node import SequenceCounter, database_chunks, serve_database
+
+    clock = Clock()
+    bus = MemoryBus()
+    ground = bus.transport("ground", mission=MISSION, role="ground")
+    announce, chunks = database_chunks(
+        database.read_bytes(), src="ground", mission=MISSION, version=1, seq=SequenceCounter()
+    )
+    sensor = SimSensor("canyon", np.zeros(4), seed=1)
+    cfg = AgentConfig(
+        agent_id="uav1", start_cell=(20, 10), data_dir=tmp_path / "a", epoch=clock.t + 100.0
+    )
+    agent = Agent(bus.transport("uav1", mission=MISSION), cfg, sensor, clock=clock)
+    agent.start()
+    ground.publish_reliable(database_key(MISSION), announce)  # announced, not yet served
+    assert agent.db is None
+    serve_database(ground, chunks)
+    clock.t += 2.5
+    agent.tick()
+    assert agent.db is not None and agent.db_sha == announce.sha256

@@ -1,0 +1,473 @@
+"""A userspace link emulator: a TCP proxy with a rate limit, a fixed delay and a cut switch.
+
+This kernel has no ``netem``, so the bus benchmarks shape their "radio" in
+userspace. :class:`LinkEmulator` listens on a loopback port and relays every
+connection to an upstream port. Both directions go through
+
+* a **token bucket** of ``rate_bps`` bits per second and ``burst_bytes``
+  bytes (one bucket per direction, shared by every connection, as on one
+  radio link; each direction has its own, i.e. the link is full duplex);
+* a **fixed one-way delay** of ``delay_s``;
+* a **bounded queue** of ``buffer_bytes``: when it is full the proxy stops
+  reading, so the sender's TCP stack sees back-pressure as from a slow link,
+  instead of the proxy buffering a whole file.
+
+The byte stream is cut into segments of ``segment_bytes`` (about one
+Ethernet payload) that leave the bucket one by one and arrive ``delay_s``
+later, so the delivery is smooth rather than in 64 KiB lumps.
+
+:meth:`LinkEmulator.cut` makes the link swallow bytes like a firewall drop
+rule: what is queued is lost, whatever arrives is read and thrown away
+(nothing is reset or closed, and a side that closes its socket is not told
+to the other side), and new connections are closed at once. Zenoh notices
+only when its lease runs out. :meth:`LinkEmulator.restore` lets bytes
+through again (connections one side closed meanwhile are closed).
+
+Differences from a real drop rule: the proxy still acknowledges the bytes it
+swallows at the TCP level, so a sender's socket buffer never fills during a
+cut; and a new connection is closed rather than left without an answer.
+
+Usage as a library::
+
+    with LinkEmulator(("127.0.0.1", 7450), rate_bps=10e6, delay_s=0.020) as link:
+        connect_to = f"tcp/127.0.0.1:{link.port}"
+        ...
+        link.cut()
+        link.restore()
+
+From the command line (SIGUSR1 cuts or restores the link; Ctrl-C stops)::
+
+    python benchmarks/linkemu.py --upstream 127.0.0.1:7450 --listen 127.0.0.1:7451 \
+        --rate-mbit 10 --delay-ms 20
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import socket
+import sys
+import threading
+import time
+from collections import deque
+from types import FrameType
+
+__all__ = ["LinkEmulator", "TokenBucket"]
+
+#: Bytes read from a socket at once.
+_READ = 65536
+
+
+class TokenBucket:
+    """A token bucket in virtual time: when may a segment of ``n`` bytes leave?
+
+    Parameters
+    ----------
+    rate_bps : float
+        Token rate, bits per second (> 0).
+    burst_bytes : int
+        Bucket depth, bytes: how much may leave at once after an idle spell.
+    """
+
+    def __init__(self, rate_bps: float, burst_bytes: int) -> None:
+        if not math.isfinite(rate_bps) or rate_bps <= 0:
+            raise ValueError(f"rate_bps: {rate_bps} is not > 0")
+        if burst_bytes < 1:
+            raise ValueError(f"burst_bytes: {burst_bytes} < 1")
+        self.rate_Bps = rate_bps / 8.0
+        self.burst_bytes = burst_bytes
+        self._lock = threading.Lock()
+        self._v = -math.inf  # the time at which the bucket is exactly empty
+
+    def departure(self, n: int, now: float) -> float:
+        """Reserve tokens for ``n`` bytes arriving at ``now`` (s); the time they may leave."""
+        with self._lock:
+            # a full bucket holds burst_bytes: the empty time lags now by at most that
+            self._v = max(self._v, now - self.burst_bytes / self.rate_Bps)
+            self._v += n / self.rate_Bps
+            return max(now, self._v)
+
+
+class _Pipe:
+    """One direction of one relayed connection: reader and writer threads."""
+
+    def __init__(
+        self,
+        emu: LinkEmulator,
+        conn: _Connection,
+        src: socket.socket,
+        dst: socket.socket,
+        bucket: TokenBucket | None,
+        name: str,
+    ) -> None:
+        self._emu = emu
+        self._conn = conn
+        self._src = src
+        self._dst = dst
+        self._bucket = bucket
+        self._cond = threading.Condition()
+        self._queue: deque[tuple[float, bytes]] = deque()
+        self._queued = 0
+        self._eof = False
+        self.forwarded = 0
+        self.dropped = 0
+        self._reader = threading.Thread(target=self._read, name=f"{name}-rx", daemon=True)
+        self._writer = threading.Thread(target=self._write, name=f"{name}-tx", daemon=True)
+
+    def start(self) -> None:
+        self._reader.start()
+        self._writer.start()
+
+    def drop_queued(self) -> None:
+        """Lose what is in flight (the link was cut)."""
+        with self._cond:
+            self.dropped += self._queued
+            self._queue.clear()
+            self._queued = 0
+            self._cond.notify_all()
+
+    def _read(self) -> None:
+        emu = self._emu
+        seg = emu.segment_bytes
+        try:
+            while data := self._src.recv(_READ):
+                with self._cond:
+                    while self._queued >= emu.buffer_bytes and not emu.is_cut and not self._eof:
+                        self._cond.wait(0.1)
+                    if emu.is_cut or self._eof:
+                        self.dropped += len(data)
+                        continue
+                    now = time.monotonic()
+                    for i in range(0, len(data), seg):
+                        piece = data[i : i + seg]
+                        leave = (
+                            now if self._bucket is None else self._bucket.departure(len(piece), now)
+                        )
+                        self._queue.append((leave + emu.delay_s, piece))
+                        self._queued += len(piece)
+                    self._cond.notify_all()
+        except OSError:
+            pass
+        self._conn.side_closed(self._src)
+        with self._cond:
+            self._eof = True
+            self._cond.notify_all()
+
+    def _write(self) -> None:
+        while True:
+            with self._cond:
+                while not self._queue:
+                    if self._eof:
+                        self._conn.flushed(self._dst)
+                        return
+                    self._cond.wait()
+                now = time.monotonic()
+                due = self._queue[0][0]
+                if due > now:
+                    self._cond.wait(due - now)
+                    continue
+                batch: list[bytes] = []
+                while self._queue and self._queue[0][0] <= now:
+                    batch.append(self._queue.popleft()[1])
+                n = sum(map(len, batch))
+                self._queued -= n
+                self._cond.notify_all()
+            if self._emu.is_cut:
+                self.dropped += n
+                continue
+            try:
+                self._dst.sendall(b"".join(batch))
+            except OSError:
+                self._conn.close()
+                return
+            self.forwarded += n
+
+
+class _Connection:
+    """A relayed connection: two sockets, two pipes."""
+
+    def __init__(self, emu: LinkEmulator, down: socket.socket, up: socket.socket, n: int) -> None:
+        self._emu = emu
+        self._lock = threading.Lock()
+        self.down, self.up = down, up
+        self._gone: set[socket.socket] = set()
+        self.pipes = (
+            _Pipe(emu, self, down, up, emu.buckets[0], f"link{n}-up"),
+            _Pipe(emu, self, up, down, emu.buckets[1], f"link{n}-down"),
+        )
+
+    def start(self) -> None:
+        for p in self.pipes:
+            p.start()
+
+    def side_closed(self, sock: socket.socket) -> None:
+        """``sock``'s peer closed (or failed): tell the other side, unless the link is cut."""
+        with self._lock:
+            self._gone.add(sock)
+            both = len(self._gone) == 2
+        if both:
+            self.close()
+        elif not self._emu.is_cut:
+            self._emu.forget_later(self)  # the writer of the other pipe flushes, then shuts
+
+    def flushed(self, dst: socket.socket) -> None:
+        """The pipe towards ``dst`` ended (its source closed) and sent everything."""
+        if self._emu.is_cut:
+            return  # a drop rule passes no FIN: ``dst`` learns from its lease
+        try:
+            dst.shutdown(socket.SHUT_WR)
+        except OSError:
+            pass
+
+    @property
+    def half_dead(self) -> bool:
+        with self._lock:
+            return bool(self._gone)
+
+    def close(self) -> None:
+        for sock in (self.down, self.up):
+            try:
+                sock.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
+            sock.close()
+        self._emu.forget(self)
+
+
+class LinkEmulator:
+    """A TCP proxy on loopback that emulates a slow, late or cut link.
+
+    Parameters
+    ----------
+    upstream : (host, port)
+        Where every accepted connection is relayed to.
+    rate_bps : float, optional
+        Rate limit of each direction, bits per second (None: unlimited).
+    delay_s : float
+        Fixed one-way delay of each direction, s.
+    burst_bytes : int, optional
+        Token-bucket depth, bytes (default: two segments).
+    buffer_bytes : int, optional
+        Bytes queued per direction and connection before the proxy stops
+        reading (default: the bandwidth-delay product plus 64 KiB; 4 MiB
+        without a rate limit).
+    segment_bytes : int
+        Size of the pieces the stream is shaped in, bytes.
+    listen : (host, port)
+        Where to listen; port 0 picks a free one (:attr:`port`).
+    socket_buffer_bytes : int
+        ``SO_RCVBUF`` and ``SO_SNDBUF`` of the proxy's sockets, so that the
+        kernel does not hide megabytes of queue behind the emulated link.
+    """
+
+    def __init__(
+        self,
+        upstream: tuple[str, int],
+        *,
+        rate_bps: float | None = None,
+        delay_s: float = 0.0,
+        burst_bytes: int | None = None,
+        buffer_bytes: int | None = None,
+        segment_bytes: int = 1448,
+        listen: tuple[str, int] = ("127.0.0.1", 0),
+        socket_buffer_bytes: int = 128 * 1024,
+    ) -> None:
+        if not math.isfinite(delay_s) or delay_s < 0:
+            raise ValueError(f"delay_s: {delay_s} is not >= 0")
+        if segment_bytes < 1:
+            raise ValueError(f"segment_bytes: {segment_bytes} < 1")
+        self.upstream = upstream
+        self.rate_bps = rate_bps
+        self.delay_s = delay_s
+        self.segment_bytes = segment_bytes
+        if burst_bytes is None:
+            burst_bytes = 2 * segment_bytes
+        if buffer_bytes is None:
+            bdp = 0 if rate_bps is None else int(rate_bps / 8 * delay_s)
+            buffer_bytes = bdp + 64 * 1024 if rate_bps is not None else 4 << 20
+        if buffer_bytes < segment_bytes:
+            raise ValueError(f"buffer_bytes: {buffer_bytes} < segment_bytes {segment_bytes}")
+        self.buffer_bytes = buffer_bytes
+        self.burst_bytes = burst_bytes
+        self.socket_buffer_bytes = socket_buffer_bytes
+        self.buckets: tuple[TokenBucket | None, TokenBucket | None] = (
+            (TokenBucket(rate_bps, burst_bytes), TokenBucket(rate_bps, burst_bytes))
+            if rate_bps is not None
+            else (None, None)
+        )
+        self._cut = threading.Event()
+        self._lock = threading.Lock()
+        self._conns: list[_Connection] = []
+        self._n = 0
+        self._closed = False
+        self.accepted = 0
+        self.refused = 0
+        self._done = [0, 0, 0]  # forwarded up, down and dropped by closed connections
+        self._listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self._listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self._listener.bind(listen)
+        self._listener.listen()
+        self.port: int = self._listener.getsockname()[1]
+        self._thread = threading.Thread(target=self._accept, name="linkemu-accept", daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------------ control
+
+    @property
+    def is_cut(self) -> bool:
+        """Whether the link swallows everything now."""
+        return self._cut.is_set()
+
+    def cut(self) -> None:
+        """Swallow every byte from now on, and lose what is in flight (a drop rule)."""
+        self._cut.set()
+        with self._lock:
+            conns = list(self._conns)
+        for conn in conns:
+            for pipe in conn.pipes:
+                pipe.drop_queued()
+
+    def restore(self) -> None:
+        """Let bytes through again; connections one side closed during the cut are closed."""
+        self._cut.clear()
+        with self._lock:
+            conns = list(self._conns)
+        for conn in conns:
+            if conn.half_dead:
+                conn.close()
+
+    def stats(self) -> dict[str, int]:
+        """Connections and bytes: accepted, refused (while cut), forwarded, dropped."""
+        with self._lock:
+            conns = list(self._conns)
+        return {
+            "accepted": self.accepted,
+            "refused": self.refused,
+            "open": len(conns),
+            "forwarded_up": self._done[0] + sum(c.pipes[0].forwarded for c in conns),
+            "forwarded_down": self._done[1] + sum(c.pipes[1].forwarded for c in conns),
+            "dropped": self._done[2] + sum(p.dropped for c in conns for p in c.pipes),
+        }
+
+    # ------------------------------------------------------------------ internals
+
+    def _tune(self, sock: socket.socket) -> None:
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        for opt in (socket.SO_RCVBUF, socket.SO_SNDBUF):
+            sock.setsockopt(socket.SOL_SOCKET, opt, self.socket_buffer_bytes)
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                down, _ = self._listener.accept()
+            except OSError:
+                return
+            if self._cut.is_set() or self._closed:
+                self.refused += 1
+                down.close()
+                continue
+            try:
+                self._tune(down)
+                up = socket.create_connection(self.upstream, timeout=5.0)
+                up.settimeout(None)
+                self._tune(up)
+            except OSError:  # the far end is down
+                down.close()
+                continue
+            with self._lock:
+                self._n += 1
+                conn = _Connection(self, down, up, self._n)
+                self._conns.append(conn)
+                self.accepted += 1
+            conn.start()
+
+    def forget_later(self, conn: _Connection) -> None:
+        """A side closed while the link is up: close the rest once the other pipe flushed."""
+        timer = threading.Timer(self.delay_s + 1.0, conn.close)
+        timer.daemon = True
+        timer.start()
+
+    def forget(self, conn: _Connection) -> None:
+        with self._lock:
+            if conn in self._conns:
+                self._conns.remove(conn)
+                up, down = conn.pipes
+                self._done[0] += up.forwarded
+                self._done[1] += down.forwarded
+                self._done[2] += up.dropped + down.dropped
+
+    def close(self) -> None:
+        """Stop listening and close every relayed connection."""
+        self._closed = True
+        self._listener.close()
+        with self._lock:
+            conns = list(self._conns)
+        for conn in conns:
+            conn.close()
+
+    def __enter__(self) -> LinkEmulator:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        rate = "unlimited" if self.rate_bps is None else f"{self.rate_bps / 1e6:g} Mbit/s"
+        state = "cut" if self.is_cut else "up"
+        return (
+            f"LinkEmulator(127.0.0.1:{self.port} -> {self.upstream[0]}:{self.upstream[1]}, "
+            f"{rate}, {1000 * self.delay_s:g} ms, {state})"
+        )
+
+
+def _host_port(text: str) -> tuple[str, int]:
+    host, sep, port = text.rpartition(":")
+    if not sep or not port.isdigit():
+        raise argparse.ArgumentTypeError(f"{text!r}: expected HOST:PORT")
+    return host or "127.0.0.1", int(port)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run one emulated link until Ctrl-C; SIGUSR1 cuts or restores it."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--upstream", type=_host_port, required=True, help="HOST:PORT to relay to")
+    parser.add_argument(
+        "--listen", type=_host_port, default=("127.0.0.1", 0), help="HOST:PORT (default: free port)"
+    )
+    parser.add_argument("--rate-mbit", type=float, help="rate limit per direction, Mbit/s")
+    parser.add_argument("--delay-ms", type=float, default=0.0, help="one-way delay, ms")
+    parser.add_argument("--buffer-kib", type=int, help="queue per direction, KiB")
+    args = parser.parse_args(argv)
+    if args.rate_mbit is not None and args.rate_mbit <= 0:
+        parser.error("--rate-mbit must be > 0")
+    emu = LinkEmulator(
+        args.upstream,
+        rate_bps=None if args.rate_mbit is None else args.rate_mbit * 1e6,
+        delay_s=args.delay_ms / 1000.0,
+        buffer_bytes=None if args.buffer_kib is None else args.buffer_kib * 1024,
+        listen=args.listen,
+    )
+
+    def toggle(signum: int, frame: FrameType | None) -> None:
+        if emu.is_cut:
+            emu.restore()
+        else:
+            emu.cut()
+        print(f"linkemu: {emu!r}", file=sys.stderr, flush=True)
+
+    signal.signal(signal.SIGUSR1, toggle)
+    print(f"linkemu: {emu!r} (SIGUSR1: cut/restore, Ctrl-C: stop)", file=sys.stderr, flush=True)
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        emu.close()
+        print(f"linkemu: {emu.stats()}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
