@@ -2,7 +2,8 @@
 
 The kernels are cached on disk (``cache=True``), but the first run on a
 fresh install compiles them: tens of seconds on 2 cores, which would stall
-an agent's first planning steps. :func:`warm_up` plans once on a tiny
+an agent's first planning steps (the exact planner, and the Eikonal solver
+and path backtracking of the geodesic legs). :func:`warm_up` plans once on a tiny
 synthetic problem; with a warm cache it takes well under a second.
 """
 
@@ -17,7 +18,8 @@ __all__ = ["warm_up"]
 
 
 def warm_up() -> float:
-    """Run the exact 2 x 2 planner and the greedy planner once; return the seconds taken."""
+    """Run the planners once: exact 2 x 2, greedy, and a geodesic leg; return the seconds taken."""
+    from swarm.routing.legs import plan_leg
     from swarm.sensing.select import plan_drops, plan_two_step_exact
 
     t0 = time.perf_counter()
@@ -31,4 +33,7 @@ def warm_up() -> float:
     starts = np.array([[2, 2], [8, 9]])
     plan_two_step_exact(rows, starts, prior_info=np.eye(4) * 2.0, **common)  # type: ignore[arg-type]
     plan_drops(rows, starts, horizon=2, **common)  # type: ignore[arg-type]
+    flooded = np.zeros((12, 12), dtype=bool)
+    flooded[3:5, 1:11] = True
+    plan_leg(flooded, (8, 1), (8, 10), (10.0, 10.0), budget_m=200.0)  # Eikonal + backtracking
     return time.perf_counter() - t0
