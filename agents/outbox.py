@@ -50,6 +50,8 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+from swarm.durable import one_line as _one_line
+from swarm.durable import open_durable
 from swarm.errors import InputError, SwarmError
 from swarm.messages import MAX_PAYLOAD_BYTES
 
@@ -74,7 +76,6 @@ BUSY_TIMEOUT_S = 10.0
 #: Longest ``kind`` and ``msg_id``, characters.
 MAX_KEY_LEN = 256
 
-_SQLITE_MAGIC = b"SQLite format 3\x00"
 _ITEM_COLUMNS = "seq, kind, msg_id, payload, put_at, attempts, last_sent_at, next_at"
 
 _SCHEMA_V1 = (
@@ -179,52 +180,9 @@ def _fail(path: object, what: str) -> OutboxFileError:
     return OutboxFileError(f"outbox {path}: {what}")
 
 
-def _one_line(e: BaseException) -> str:
-    return " ".join(str(e).split()) or type(e).__name__
-
-
-def _check_path(path: Path) -> None:
-    if path.is_dir():
-        raise _fail(path, "is a folder, not a queue file")
-    parent = path.parent
-    if not parent.exists():
-        raise _fail(path, f"folder {parent} does not exist")
-    if not parent.is_dir():
-        raise _fail(path, f"{parent} is not a folder")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise _fail(path, f"folder {parent} is not writable")
-    if path.exists():
-        if not os.access(path, os.R_OK | os.W_OK):
-            raise _fail(path, "file is not readable and writable")
-        with path.open("rb") as f:
-            head = f.read(len(_SQLITE_MAGIC))
-        if head and head != _SQLITE_MAGIC:
-            raise _fail(path, "not an SQLite database")
-
-
-def _open(path: Path) -> sqlite3.Connection:
-    _check_path(path)
-    try:
-        conn = sqlite3.connect(
-            str(path), timeout=BUSY_TIMEOUT_S, isolation_level=None, check_same_thread=False
-        )
-    except sqlite3.Error as e:
-        raise _fail(path, f"cannot create or open the file: {_one_line(e)}") from None
-    try:
-        mode = str(conn.execute("PRAGMA journal_mode=WAL").fetchone()[0]).lower()
-        if mode != "wal":
-            raise _fail(path, f"cannot use WAL journaling (journal_mode is {mode})")
-        conn.execute("PRAGMA synchronous=FULL")
-    except sqlite3.DatabaseError as e:
-        conn.close()
-        text = _one_line(e)
-        if "not a database" in text or "malformed" in text:
-            raise _fail(path, f"not an SQLite database ({text})") from None
-        raise _fail(path, f"cannot write: {text}") from None
-    except BaseException:
-        conn.close()
-        raise
-    return conn
+def _open(path: Path | str) -> sqlite3.Connection:
+    """Open (creating if needed) the SQLite file in WAL mode with synchronous=FULL."""
+    return open_durable(path, _fail, "queue file", busy_timeout_s=BUSY_TIMEOUT_S)
 
 
 def _check_key(name: str, value: object) -> str:
