@@ -47,11 +47,10 @@ from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
 from typing import Any
 
+from swarm.durable import DurableFile, open_durable
 from swarm.durable import one_line as _one_line
-from swarm.durable import open_durable
 from swarm.errors import InputError, SwarmError
 from swarm.messages import MAX_PAYLOAD_BYTES
 
@@ -203,7 +202,7 @@ def _check_time(name: str, value: float) -> float:
 # ----------------------------------------------------------------------------- the queue
 
 
-class Outbox:
+class Outbox(DurableFile):
     """A durable store-and-forward queue of an agent's outgoing events.
 
     Parameters
@@ -239,6 +238,9 @@ class Outbox:
     One connection serves all threads under a lock: safe to call from any
     thread.
     """
+
+    _error = OutboxError
+    _label = "outbox"
 
     def __init__(
         self,
@@ -330,59 +332,11 @@ class Outbox:
             elif found is not None and self.owner is None:
                 self.owner = str(found[0])
 
-    def close(self) -> None:
-        """Close the queue file (idempotent); later calls raise :class:`OutboxError`."""
-        with self._lock:
-            if self._conn is not None:
-                conn, self._conn = self._conn, None
-                try:
-                    conn.close()
-                except sqlite3.Error as e:
-                    raise OutboxError(f"outbox {self.path}: close: {_one_line(e)}") from e
-
-    def _close_quietly(self) -> None:
-        with self._lock:
-            if self._conn is not None:
-                conn, self._conn = self._conn, None
-                conn.close()
-
-    def __enter__(self) -> Outbox:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
-
     def __repr__(self) -> str:
         state = "closed" if self._conn is None else "open"
         return f"Outbox({str(self.path)!r}, owner={self.owner!r}, {state})"
 
     # ---------------------------------------------------------------- helpers
-
-    def _require(self) -> sqlite3.Connection:
-        if self._conn is None:
-            raise OutboxError(f"outbox {self.path}: used after close()")
-        return self._conn
-
-    @contextmanager
-    def _transaction(self) -> Iterator[sqlite3.Cursor]:
-        with self._lock:
-            conn = self._require()
-            cur = conn.cursor()
-            cur.execute("BEGIN IMMEDIATE")
-            try:
-                yield cur
-                cur.execute("COMMIT")
-            except BaseException:
-                if conn.in_transaction:
-                    conn.rollback()
-                raise
-            finally:
-                cur.close()
 
     @contextmanager
     def _errors(self, what: str) -> Iterator[None]:

@@ -50,15 +50,13 @@ import os
 import sqlite3
 import threading
 import time
-from collections.abc import Callable, Iterable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
 from typing import Any, Generic, Protocol, TypeVar, runtime_checkable
 
+from swarm.durable import DurableFile, open_durable
 from swarm.durable import one_line as _one_line
-from swarm.durable import open_durable
 from swarm.errors import InputError, SwarmError
 from swarm.messages import (
     DecodeError,
@@ -467,7 +465,7 @@ def _open(path: Path | str) -> sqlite3.Connection:
 # ----------------------------------------------------------------------------- SQLite store
 
 
-class SQLiteStore:
+class SQLiteStore(DurableFile):
     """The embedded mission store: one SQLite file per mission.
 
     Parameters
@@ -508,6 +506,9 @@ class SQLiteStore:
     (``src``, ``seq``, ``time``), ``received_at``, ``content_sha256`` and the
     message ``payload``.
     """
+
+    _error = StoreError
+    _label = "mission store"
 
     def __init__(
         self,
@@ -592,60 +593,11 @@ class SQLiteStore:
                     f"holds mission {', '.join(missions)}, not {self.mission}",
                 )
 
-    def close(self) -> None:
-        """Close the database (idempotent); later calls raise :class:`StoreError`."""
-        with self._lock:
-            if self._conn is not None:
-                conn, self._conn = self._conn, None
-                try:
-                    conn.close()
-                except sqlite3.Error as e:
-                    raise StoreError(f"mission store {self.path}: close: {_one_line(e)}") from e
-
-    def _close_quietly(self) -> None:
-        with self._lock:
-            if self._conn is not None:
-                conn, self._conn = self._conn, None
-                conn.close()
-
-    def __enter__(self) -> SQLiteStore:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
-
     def __repr__(self) -> str:
         state = "closed" if self._conn is None else "open"
         return f"SQLiteStore({str(self.path)!r}, mission={self.mission!r}, {state})"
 
     # ---------------------------------------------------------------- helpers
-
-    def _require(self) -> sqlite3.Connection:
-        if self._conn is None:
-            raise StoreError(f"mission store {self.path}: used after close()")
-        return self._conn
-
-    @contextmanager
-    def _transaction(self) -> Iterator[sqlite3.Cursor]:
-        """One write transaction (``BEGIN IMMEDIATE`` ... ``COMMIT``) under the lock."""
-        with self._lock:
-            conn = self._require()
-            cur = conn.cursor()
-            cur.execute("BEGIN IMMEDIATE")
-            try:
-                yield cur
-                cur.execute("COMMIT")
-            except BaseException:
-                if conn.in_transaction:
-                    conn.rollback()
-                raise
-            finally:
-                cur.close()
 
     def _insert(self, cur: sqlite3.Cursor, msg: Message, payload: bytes | None) -> Outcome:
         kind = _KINDS.get(type(msg))

@@ -11,10 +11,14 @@ from __future__ import annotations
 
 import os
 import sqlite3
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from types import TracebackType
+from typing import Self
 
-__all__ = ["SQLITE_MAGIC", "check_path", "one_line", "open_durable"]
+__all__ = ["SQLITE_MAGIC", "DurableFile", "check_path", "one_line", "open_durable"]
 
 #: The first bytes of every SQLite 3 file.
 SQLITE_MAGIC = b"SQLite format 3\x00"
@@ -80,3 +84,67 @@ def open_durable(
         conn.close()
         raise
     return conn
+
+
+class DurableFile:
+    """What the mission store and the outbox share once their file is open.
+
+    Subclasses set :attr:`path`, :attr:`_lock` (an ``RLock``) and
+    :attr:`_conn`, and the class attributes :attr:`_error` (their error type)
+    and :attr:`_label` (the message prefix, e.g. ``"outbox"``).
+    """
+
+    _error: type[Exception] = Exception
+    _label: str = "file"
+    path: Path | str
+    _lock: threading.RLock
+    _conn: sqlite3.Connection | None
+
+    def close(self) -> None:
+        """Close the file (idempotent); later calls raise the subclass's error."""
+        with self._lock:
+            if self._conn is not None:
+                conn, self._conn = self._conn, None
+                try:
+                    conn.close()
+                except sqlite3.Error as e:
+                    raise self._error(f"{self._label} {self.path}: close: {one_line(e)}") from e
+
+    def _close_quietly(self) -> None:
+        with self._lock:
+            if self._conn is not None:
+                conn, self._conn = self._conn, None
+                conn.close()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def _require(self) -> sqlite3.Connection:
+        if self._conn is None:
+            raise self._error(f"{self._label} {self.path}: used after close()")
+        return self._conn
+
+    @contextmanager
+    def _transaction(self) -> Iterator[sqlite3.Cursor]:
+        """One write transaction (``BEGIN IMMEDIATE`` ... ``COMMIT``) under the lock."""
+        with self._lock:
+            conn = self._require()
+            cur = conn.cursor()
+            cur.execute("BEGIN IMMEDIATE")
+            try:
+                yield cur
+                cur.execute("COMMIT")
+            except BaseException:
+                if conn.in_transaction:
+                    conn.rollback()
+                raise
+            finally:
+                cur.close()
