@@ -85,11 +85,13 @@ __all__ = [
     "DatabaseChunk",
     "DecodeError",
     "DecodeStats",
+    "DrifterFix",
     "DropEvent",
     "FloodEstimate",
     "Measurement",
     "Message",
     "MessageError",
+    "MissionClock",
     "Payload",
     "PlanIntent",
     "decode",
@@ -984,6 +986,93 @@ class FloodEstimate(Message):
             raise _Invalid("value", "cov is not symmetric")
         if np.any(self.lower > self.upper):
             raise _Invalid("value", "lower > upper")
+
+
+@_register
+@dataclass(frozen=True, kw_only=True, eq=False)
+class MissionClock(Message):
+    """The mission's shared time, on ``clock`` (a queryable of the world, or of the ground).
+
+    Mission time ``tau`` (s) at unix time ``t`` is ``(t - epoch) * time_scale``;
+    planning step ``s`` starts at ``tau = s * step_s`` and is database step
+    ``first_step + s``.
+
+    Attributes
+    ----------
+    epoch : float
+        Unix time of mission time 0 (the start of planning step 0), s.
+    time_scale : float
+        Mission seconds per wall second, > 0 (1 on a real mission).
+    step_s : float
+        Planning step, mission s, > 0.
+    first_step : int
+        Database step of planning step 0.
+    steps : int
+        Planning steps of the mission, >= 1.
+    """
+
+    TAG: ClassVar[str] = "mission_clock"
+    _FIELDS: ClassVar[dict[str, _Rule]] = {
+        "epoch": _UNIX_S,
+        "time_scale": _Float(positive=True),
+        "step_s": _Float(positive=True),
+        "first_step": _STEP,
+        "steps": _Int(1, 2**31 - 1),
+    }
+
+    epoch: float
+    time_scale: float
+    step_s: float
+    first_step: int
+    steps: int
+
+
+@_register
+@dataclass(frozen=True, kw_only=True, eq=False)
+class DrifterFix(Message):
+    """A drifter's track over a read window, from the world's queryable ``world/drifter/<id>/<ms>``.
+
+    The drifter's GPS fixes at both ends of the window ``[t0_s, t1_s]`` give
+    the velocity; their bounded errors give ``error_bound``. A query carries
+    the :class:`DropEvent` of the drifter, so the answer does not depend on
+    whether the world has heard the drop yet.
+
+    Attributes
+    ----------
+    drifter_id : str
+        The drifter.
+    t0_s, t1_s : float
+        Read window, mission seconds (``t1_s`` is the key's ``<ms>`` / 1000).
+    x_m, y_m : float
+        Mean position over the window in the local frame, m.
+    velocity : (float, float)
+        Mean velocity (vx east, vy south) over the window, m/s.
+    error_bound : (float, float)
+        Bound of the velocity error, m/s, both > 0.
+    """
+
+    TAG: ClassVar[str] = "drifter_fix"
+    _FIELDS: ClassVar[dict[str, _Rule]] = {
+        "drifter_id": _EVENT_ID,
+        "t0_s": _Float(),
+        "t1_s": _Float(),
+        "x_m": _XY,
+        "y_m": _XY,
+        "velocity": _Tuple(_Float(), length=2),
+        "error_bound": _Tuple(_Float(positive=True), length=2),
+    }
+
+    drifter_id: str
+    t0_s: float
+    t1_s: float
+    x_m: float
+    y_m: float
+    velocity: tuple[float, float]
+    error_bound: tuple[float, float]
+
+    def _check(self) -> None:
+        if not self.t0_s < self.t1_s:
+            raise _Invalid("value", f"window [{self.t0_s}, {self.t1_s}] is empty")
 
 
 @_register

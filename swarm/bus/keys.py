@@ -11,6 +11,11 @@
     swarm/<mission>/agent/<id>/drop              DropEvent          agent -> ground
     swarm/<mission>/agent/<id>/measurement       Measurement        agent -> ground
     swarm/<mission>/alive/<role>/<id>            (liveliness token, no payload)
+    swarm/<mission>/clock                        MissionClock       queryable (world or ground)
+    swarm/<mission>/world/drifter/<id>/<ms>      DrifterFix         queryable of the world (sim)
+
+A drifter key names the drifter and the end of the read window in mission
+milliseconds (``<index>``); its query carries the drifter's :class:`DropEvent`.
 
 ``<mission>``, ``<agent>``, ``<id>`` and ``<role>`` are ids of
 :data:`swarm.messages.ID_PATTERN` (``[A-Za-z0-9_-]``, 1 to 64 characters), so no
@@ -34,14 +39,17 @@ from typing import TypeVar
 
 from swarm.errors import InputError
 from swarm.messages import (
+    EVENT_ID_PATTERN,
     Ack,
     AgentState,
     DatabaseAnnounce,
     DatabaseChunk,
+    DrifterFix,
     DropEvent,
     FloodEstimate,
     Measurement,
     Message,
+    MissionClock,
     PlanIntent,
     is_valid_id,
 )
@@ -59,7 +67,10 @@ __all__ = [
     "alive_selector",
     "chunk_key",
     "chunks_selector",
+    "clock_key",
     "database_key",
+    "drifter_key",
+    "drifters_selector",
     "drop_key",
     "estimate_key",
     "measurement_key",
@@ -76,6 +87,7 @@ PREFIX = "swarm"
 ROLES = frozenset({"ground", "agent", "world"})
 
 _SHA_RE = re.compile(r"[0-9a-f]{64}")
+_EVENT_RE = re.compile(EVENT_ID_PATTERN)
 _INDEX_RE = re.compile(r"0|[1-9][0-9]{0,18}")
 _ZID_RE = re.compile(r"[1-9a-f][0-9a-f]{0,31}")
 _INDEX_MAX = 2**63 - 1
@@ -98,6 +110,8 @@ class Topic(enum.StrEnum):
     DROP = "agent/<id>/drop"
     MEASUREMENT = "agent/<id>/measurement"
     ALIVE = "alive/<role>/<id>"
+    CLOCK = "clock"
+    DRIFTER = "world/drifter/<id>/<index>"
 
 
 #: The message type carried on each topic (None: a liveliness token, no payload).
@@ -111,6 +125,8 @@ _CARRIES: dict[Topic, type[Message] | None] = {
     Topic.DROP: DropEvent,
     Topic.MEASUREMENT: Measurement,
     Topic.ALIVE: None,
+    Topic.CLOCK: MissionClock,
+    Topic.DRIFTER: DrifterFix,
 }
 #: The optional parts of :class:`Key` each topic uses.
 _PARTS: dict[Topic, frozenset[str]] = {
@@ -123,6 +139,8 @@ _PARTS: dict[Topic, frozenset[str]] = {
     Topic.DROP: frozenset({"node"}),
     Topic.MEASUREMENT: frozenset({"node"}),
     Topic.ALIVE: frozenset({"role", "node", "zid"}),
+    Topic.CLOCK: frozenset(),
+    Topic.DRIFTER: frozenset({"node", "index"}),
 }
 _AGENT_TOPICS = {
     "state": Topic.STATE,
@@ -143,6 +161,12 @@ def _id(value: object, what: str) -> str:
             f"{what}: {value!r} is not an id (1 to 64 of A-Z a-z 0-9 _ -; no slash or wildcard)"
         )
     assert isinstance(value, str)
+    return value
+
+
+def _event_id(value: object) -> str:
+    if not isinstance(value, str) or _EVENT_RE.fullmatch(value) is None:
+        raise KeyExprError(f"drifter {value!r} is not an event id (1 to 128 of A-Z a-z 0-9 _ -)")
     return value
 
 
@@ -219,6 +243,10 @@ class Key:
             return ack_key(m, _need(self.node, "node"))
         if t is Topic.ALIVE:
             return alive_key(m, _need(self.role, "role"), _need(self.node, "node"), self.zid)
+        if t is Topic.CLOCK:
+            return clock_key(m)
+        if t is Topic.DRIFTER:
+            return drifter_key(m, _need(self.node, "node"), _need(self.index, "index"))
         return agent_key(m, _need(self.node, "node"), t)
 
     @property
@@ -323,6 +351,24 @@ def _zid(value: object) -> str:
     return value
 
 
+def clock_key(mission: str) -> str:
+    """``swarm/<mission>/clock``: the mission's shared time (:class:`MissionClock`)."""
+    return f"{_base(mission)}/clock"
+
+
+def drifter_key(mission: str, drifter: str, t_ms: int) -> str:
+    """``swarm/<mission>/world/drifter/<drifter>/<t_ms>``: a read of a drifter (:class:`DrifterFix`).
+
+    ``t_ms`` is the end of the read window, mission milliseconds.
+    """
+    return f"{_base(mission)}/world/drifter/{_event_id(drifter)}/{_index(t_ms)}"
+
+
+def drifters_selector(mission: str) -> str:
+    """``swarm/<mission>/world/drifter/**``: the world's queryable of drifter reads."""
+    return f"{_base(mission)}/world/drifter/**"
+
+
 def mission_selector(mission: str) -> str:
     """``swarm/<mission>/**``: every key of a mission."""
     return f"{_base(mission)}/**"
@@ -372,6 +418,12 @@ def parse_key(key: str) -> Key:
     elif head == "agent":
         if len(rest) == 3 and rest[2] in _AGENT_TOPICS:
             return Key(mission, _AGENT_TOPICS[rest[2]], node=_id(rest[1], "agent"))
+    elif rest == ["clock"]:
+        return Key(mission, Topic.CLOCK)
+    elif head == "world" and len(rest) == 4 and rest[1] == "drifter":
+        if _INDEX_RE.fullmatch(rest[3]) is None:
+            raise KeyExprError(f"key {key!r}: read time {rest[3]!r} is not a decimal integer")
+        return Key(mission, Topic.DRIFTER, node=_event_id(rest[2]), index=_index(int(rest[3])))
     elif head == "alive" and len(rest) in (3, 4):
         zid = _zid(rest[3]) if len(rest) == 4 else None
         return Key(

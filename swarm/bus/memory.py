@@ -47,8 +47,9 @@ from swarm.bus.node import (
     Transport,
     check_outgoing,
     decode_on,
+    request_payload,
 )
-from swarm.messages import MAX_PAYLOAD_BYTES, DecodeStats, Message
+from swarm.messages import MAX_PAYLOAD_BYTES, DecodeStats, Message, decode
 
 __all__ = ["MemoryBus", "MemoryTransport"]
 
@@ -346,7 +347,7 @@ class MemoryTransport:
         return sub
 
     def declare_queryable(self, key: str, handler: QueryHandler) -> Subscription:
-        """Answer queries on ``key`` with ``handler(query_key_expr)``."""
+        """Answer queries on ``key`` with ``handler(query_key_expr, request)``."""
         ke = _key_expr(key, "queryable key")
         self._check_open()
         q = _Queryable(self, ke, handler)
@@ -354,20 +355,26 @@ class MemoryTransport:
             self._queryables.append(q)
         return q
 
-    def query(self, selector: str, *, timeout: float = 10.0) -> list[tuple[str, Message]]:
+    def query(
+        self, selector: str, *, timeout: float = 10.0, request: Message | None = None
+    ) -> list[tuple[str, Message]]:
         """Ask every reachable queryable on ``selector``; the valid replies ``(key, msg)``.
 
         ``timeout`` is accepted for the interface; answers are immediate.
+        ``request`` goes to the handlers through the codec, as on the wire.
         """
         ke = _key_expr(selector, "selector")
         self._check_open()
+        sent = None
+        if request is not None:
+            sent = decode(request_payload(request, max_bytes=self._bus.max_bytes))
         out: list[tuple[str, Message]] = []
         for q in self._bus._queryables(self._node_id, ke):
             if q.closed:
                 continue
             replies: list[tuple[str, bytes]] = []
             try:
-                for reply_key, reply in q.handler(str(ke)):
+                for reply_key, reply in q.handler(str(ke), sent):
                     if not _key_expr(reply_key, "reply key").intersects(ke):
                         continue
                     replies.append(
@@ -384,9 +391,11 @@ class MemoryTransport:
                     out.append((reply_key, got))
         return out
 
-    def get(self, selector: str, *, timeout: float = 10.0) -> list[tuple[str, Message]]:
+    def get(
+        self, selector: str, *, timeout: float = 10.0, request: Message | None = None
+    ) -> list[tuple[str, Message]]:
         """Same as :meth:`query`."""
-        return self.query(selector, timeout=timeout)
+        return self.query(selector, timeout=timeout, request=request)
 
     def link_state(self, peer: str) -> LinkState:
         """``"direct"`` unless set otherwise (:meth:`MemoryBus.set_link`) or cut."""

@@ -108,6 +108,7 @@ __all__ = [
     "database_chunks",
     "decode_on",
     "fetch_database",
+    "request_payload",
     "serve_database",
 ]
 
@@ -118,8 +119,9 @@ LinkState = Literal["direct", "relayed", "lost"]
 LINK_STATES: tuple[LinkState, ...] = ("direct", "relayed", "lost")
 #: ``handler(key, message)``: called for every valid, new message of a subscription.
 MessageHandler = Callable[[str, Message], None]
-#: ``handler(key_expr)``: the replies ``(key, message)`` to a query on ``key_expr``.
-QueryHandler = Callable[[str], Iterable[tuple[str, Message]]]
+#: ``handler(key_expr, request)``: the replies ``(key, message)`` to a query on ``key_expr``;
+#: ``request`` is the message the querier attached (None when none, or when it was invalid).
+QueryHandler = Callable[[str, Message | None], Iterable[tuple[str, Message]]]
 #: Chunk size of :func:`database_chunks`, bytes: 1 MiB takes 0.84 s on a 10 Mbit/s radio,
 #: well under the 5 s after which a blocked sender closes the link.
 DEFAULT_CHUNK_BYTES = 1 << 20
@@ -182,10 +184,12 @@ class Transport(Protocol):
         """Call ``handler(key, msg)`` for every valid, new message on ``selector``."""
 
     def declare_queryable(self, key: str, handler: QueryHandler) -> Subscription:
-        """Answer queries on ``key`` (wildcards allowed) with ``handler(key_expr)``."""
+        """Answer queries on ``key`` (wildcards allowed) with ``handler(key_expr, request)``."""
 
-    def query(self, selector: str, *, timeout: float = 10.0) -> list[tuple[str, Message]]:
-        """Ask the queryables on ``selector``; the valid replies ``(key, msg)``."""
+    def query(
+        self, selector: str, *, timeout: float = 10.0, request: Message | None = None
+    ) -> list[tuple[str, Message]]:
+        """Ask the queryables on ``selector`` (with ``request`` attached); the valid replies."""
 
     def link_state(self, peer: str) -> LinkState:
         """``"direct"``, ``"relayed"`` or ``"lost"``: how node ``peer`` is reached."""
@@ -364,6 +368,23 @@ def decode_on(
         stats.record(err, key=key)
         return None
     return msg
+
+
+def request_payload(msg: Message, *, max_bytes: int = MAX_PAYLOAD_BYTES) -> bytes:
+    """Encode the request message of a query (any type), checking the links' size limit.
+
+    Raises
+    ------
+    BusError
+        The payload is over ``max_bytes``.
+    """
+    payload = encode(msg)
+    if len(payload) > max_bytes:
+        raise BusError(
+            f"{type(msg).__name__} request: payload of {len(payload)} bytes is over the "
+            f"largest message of the links, {max_bytes} bytes"
+        )
+    return payload
 
 
 def check_outgoing(key: str, msg: Message, *, max_bytes: int = MAX_PAYLOAD_BYTES) -> bytes:
@@ -1103,7 +1124,10 @@ class BusNode:
         key : str
             Key expression served (wildcards allowed, e.g. ``chunks_selector(...)``).
         handler : QueryHandler
-            Runs in the queryable's own thread; returns (or yields) ``(key,
+            Runs in the queryable's own thread with the query's key expression
+            and its request message (None when the query carried none; a
+            request that does not decode is counted in :attr:`stats` and
+            answered with an error reply); returns (or yields) ``(key,
             message)`` pairs. Each reply key must be a concrete key that
             intersects the query (others are skipped with a warning). Replies
             go out with congestion control BLOCK, after the size check. An
@@ -1115,7 +1139,14 @@ class BusNode:
         def process(query: zenoh.Query) -> None:
             asked = str(query.key_expr)
             try:
-                for reply_key, msg in handler(asked):
+                request: Message | None = None
+                if query.payload is not None:
+                    request = self._stats.decode(
+                        query.payload.to_bytes(), key=asked, max_bytes=self._max_bytes
+                    )
+                    if request is None:
+                        raise BusError("the query's request message does not decode")
+                for reply_key, msg in handler(asked, request):
                     if not _key_expr(reply_key, "reply key").intersects(asked):
                         log.warning(
                             "queryable %s: reply key %s is outside query %s", key, reply_key, asked
@@ -1148,10 +1179,13 @@ class BusNode:
                 raise
             return self._register(_Handle(f"queryable {key}", [queryable.undeclare, inbox.close]))
 
-    def query(self, selector: str, *, timeout: float = 10.0) -> list[tuple[str, Message]]:
+    def query(
+        self, selector: str, *, timeout: float = 10.0, request: Message | None = None
+    ) -> list[tuple[str, Message]]:
         """Ask every queryable on ``selector``; the valid replies ``(key, msg)``.
 
-        Blocks until every queryable has answered or ``timeout`` (s) ran out.
+        ``request`` (checked against the size limit) travels with the query
+        to the queryables' handlers. Blocks until every queryable has answered or ``timeout`` (s) ran out.
         Bad replies are counted in :attr:`stats` and left out; error replies
         are logged and counted as ``query_errors``. Replies are not
         de-duplicated (two queryables may both answer).
@@ -1167,9 +1201,11 @@ class BusNode:
         if not math.isfinite(timeout) or timeout <= 0:
             raise ValueError(f"timeout: {timeout} is not > 0")
         self._check_open()
+        body = None if request is None else request_payload(request, max_bytes=self._max_bytes)
         try:
             replies = self._session.get(
                 ke,
+                payload=body,
                 timeout=timeout,
                 target=zenoh.QueryTarget.ALL,
                 consolidation=zenoh.ConsolidationMode.NONE,
@@ -1193,9 +1229,11 @@ class BusNode:
                 out.append((key, msg))
         return out
 
-    def get(self, selector: str, *, timeout: float = 10.0) -> list[tuple[str, Message]]:
+    def get(
+        self, selector: str, *, timeout: float = 10.0, request: Message | None = None
+    ) -> list[tuple[str, Message]]:
         """Same as :meth:`query` (Zenoh's name for it)."""
-        return self.query(selector, timeout=timeout)
+        return self.query(selector, timeout=timeout, request=request)
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -1339,7 +1377,7 @@ def serve_database(transport: Transport, chunks: list[DatabaseChunk]) -> Subscri
     mission, sha = chunks[0].mission, chunks[0].sha256
     keyed = [(chunk_key(mission, sha, c.index), c) for c in chunks]
 
-    def answer(asked: str) -> Iterator[tuple[str, Message]]:
+    def answer(asked: str, _request: Message | None) -> Iterator[tuple[str, Message]]:
         ke = zenoh.KeyExpr(asked)
         for key, chunk in keyed:
             if ke.intersects(key):

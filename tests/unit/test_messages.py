@@ -29,11 +29,13 @@ from swarm.messages import (
     DatabaseChunk,
     DecodeError,
     DecodeStats,
+    DrifterFix,
     DropEvent,
     FloodEstimate,
     Measurement,
     Message,
     MessageError,
+    MissionClock,
     PlanIntent,
     decode,
     encode,
@@ -168,6 +170,21 @@ def chunk(**kw: Any) -> DatabaseChunk:
     return DatabaseChunk(**{**fields, **kw})
 
 
+def clock(**kw: Any) -> MissionClock:
+    fields: dict[str, Any] = {
+        **HDR, "epoch": 1.7e9, "time_scale": 30.0, "step_s": 90.0, "first_step": 0, "steps": 20,
+    }  # fmt: skip
+    return MissionClock(**{**fields, **kw})
+
+
+def fix(**kw: Any) -> DrifterFix:
+    fields: dict[str, Any] = {
+        **HDR, "drifter_id": "uav1-s0", "t0_s": 80.0, "t1_s": 90.0, "x_m": 120.0, "y_m": 45.0,
+        "velocity": (0.3, -0.1), "error_bound": (0.05, 0.05),
+    }  # fmt: skip
+    return DrifterFix(**{**fields, **kw})
+
+
 FACTORIES: dict[type[Message], Callable[..., Message]] = {
     AgentState: agent_state,
     PlanIntent: plan_intent,
@@ -177,6 +194,8 @@ FACTORIES: dict[type[Message], Callable[..., Message]] = {
     FloodEstimate: estimate,
     DatabaseAnnounce: announce,
     DatabaseChunk: chunk,
+    MissionClock: clock,
+    DrifterFix: fix,
 }
 
 #: Extra variants: optional fields absent, other accepted dtypes, empty arrays.

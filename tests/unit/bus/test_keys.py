@@ -20,7 +20,9 @@ from swarm.bus import (
     alive_selector,
     chunk_key,
     chunks_selector,
+    clock_key,
     database_key,
+    drifter_key,
     drop_key,
     estimate_key,
     measurement_key,
@@ -37,9 +39,11 @@ from swarm.messages import (
     AgentState,
     DatabaseAnnounce,
     DatabaseChunk,
+    DrifterFix,
     DropEvent,
     FloodEstimate,
     Measurement,
+    MissionClock,
     PlanIntent,
 )
 
@@ -79,6 +83,14 @@ CASES: list[tuple[str, str, Topic, dict[str, Any], type | None]] = [
         Topic.ALIVE,
         {"role": "agent", "node": "uav-1", "zid": "1f3a9c"},
         None,
+    ),
+    (clock_key("m1"), "swarm/m1/clock", Topic.CLOCK, {}, MissionClock),
+    (
+        drifter_key("m1", "uav1-s0", 90000),
+        "swarm/m1/world/drifter/uav1-s0/90000",
+        Topic.DRIFTER,
+        {"node": "uav1-s0", "index": 90000},
+        DrifterFix,
     ),
     (
         alive_key("m1", "ground", "gs"),
@@ -255,6 +267,8 @@ def test_round_trip_of_any_ids(
         Topic.DATABASE: {},
         Topic.CHUNK: {"sha256": sha, "index": index},
         Topic.ALIVE: {"role": role, "node": node},
+        Topic.CLOCK: {},
+        Topic.DRIFTER: {"node": node, "index": index},
     }
     parts = by_topic.get(topic, {"node": node})
     key = Key(mission, topic, **parts)

@@ -373,10 +373,10 @@ def test_failing_queryable_is_counted(
 ) -> None:
     ground, uav = pair
 
-    def broken(asked: str) -> list[tuple[str, Message]]:
+    def broken(asked: str, request: Message | None) -> list[tuple[str, Message]]:
         raise RuntimeError("disk gone")
 
-    def outside(asked: str) -> list[tuple[str, Message]]:
+    def outside(asked: str, request: Message | None) -> list[tuple[str, Message]]:
         return [(drop_key(M, "uav-9"), drop_event())]  # not what was asked
 
     ground.declare_queryable(f"swarm/{M}/ground/pce/**", broken)
