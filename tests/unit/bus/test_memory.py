@@ -18,7 +18,9 @@ from swarm.bus.keys import (
     alive_key,
     chunk_key,
     chunks_selector,
+    clock_key,
     database_key,
+    drifter_key,
     drop_key,
     estimate_key,
     measurement_key,
@@ -41,11 +43,13 @@ from swarm.messages import (
     AgentState,
     DatabaseAnnounce,
     DatabaseChunk,
+    DrifterFix,
     DropEvent,
     FloodEstimate,
     Measurement,
     Message,
     MessageError,
+    MissionClock,
     PlanIntent,
     encode,
 )
@@ -61,6 +65,8 @@ KEYS: dict[type[Message], str] = {
     FloodEstimate: estimate_key(M),
     DatabaseAnnounce: database_key(M),
     DatabaseChunk: chunk_key(M, SHA, 1),
+    MissionClock: clock_key(M),
+    DrifterFix: drifter_key(M, "uav1-s0", 90000),
 }
 
 
