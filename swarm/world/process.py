@@ -1,0 +1,202 @@
+"""``swarm world``: the simulated world as its own process on the bus (simulation only).
+
+It owns the hidden truth (:class:`~swarm.world.model.World`) and the
+mission's simulated time, and serves both:
+
+- ``swarm/<m>/clock``: a queryable answering :class:`~swarm.messages.MissionClock`
+  (epoch, time scale, planning step), so every process shares one time;
+- ``swarm/<m>/world/drifter/<id>/<ms>``: a queryable answering
+  :class:`~swarm.messages.DrifterFix`, the drifter's GPS track over the read
+  window ending at ``<ms>`` mission milliseconds; the query carries the
+  drifter's :class:`~swarm.messages.DropEvent`, which puts the drifter in the
+  water if the world has not heard the drop on ``agent/*/drop`` yet.
+
+The truth is never published. On exit (SIGINT, SIGTERM or ``--duration``) it
+writes ``world.json`` (the hidden parameters, what it served) and
+``drifters.geojson`` (every drifter's track) in ``--out``; with ``--json`` the
+summary also goes to stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from swarm.errors import InputError
+
+__all__ = ["add_arguments", "run"]
+
+log = logging.getLogger(__name__)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Flags of ``swarm world``."""
+    p.add_argument("--mission", default="demo", help="mission id")
+    p.add_argument("--id", default="world", help="node id")
+    p.add_argument("--listen", action="append", default=None, help="endpoint to listen on")
+    p.add_argument("--connect", action="append", default=None, help="endpoint of a peer")
+    p.add_argument("--config", default=None, help="bus settings file (JSON5)")
+    p.add_argument("--scenario", default="canyon")
+    p.add_argument("--truth-seed", "--seed", type=int, default=0, help="seed of the truth")
+    p.add_argument("--first-step", type=int, default=0, help="database step of planning step 0")
+    p.add_argument("--steps", type=int, default=20, help="planning steps of the mission")
+    p.add_argument(
+        "--time-scale", "--speedup", type=float, default=1.0, help="mission s per wall s"
+    )
+    p.add_argument("--epoch", type=float, default=None, help="unix time of mission time 0")
+    p.add_argument("--start-in", type=float, default=10.0, help="s to mission time 0 (no --epoch)")
+    p.add_argument("--gps-error", type=float, default=0.25, help="drifter GPS error bound, m")
+    p.add_argument("--read-window", type=float, default=10.0, help="drifter read window, s")
+    p.add_argument("--out", default="world-data", help="folder for world.json and tracks")
+    p.add_argument("--duration", type=float, default=0.0, help="exit after this many s (0: run)")
+    p.add_argument("--json", action="store_true", help="print one JSON summary on exit")
+
+
+def _geojson(world: Any) -> dict[str, Any]:
+    feats = []
+    for d in world.drifters.values():
+        feats.append(
+            {
+                "type": "Feature",
+                "properties": {
+                    "drifter": d.drifter_id,
+                    "agent": d.agent,
+                    "dropped_at_s": d.dropped_at_s,
+                    "times_s": [round(p[0], 3) for p in d.track],
+                },
+                "geometry": {
+                    "type": "LineString",
+                    "coordinates": [[round(p[1], 2), round(p[2], 2)] for p in d.track],
+                },
+            }
+        )
+    return {"type": "FeatureCollection", "name": "drifters (local x east, y south, m)",
+            "features": feats}  # fmt: skip
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """Serve the world until a signal (or ``--duration``); return the summary."""
+    from swarm.bus.config import BusConfig
+    from swarm.bus.keys import agents_selector, clock_key, drifters_selector, parse_key
+    from swarm.bus.node import BusNode, SequenceCounter
+    from swarm.flood.scenario import load_scenario
+    from swarm.messages import DrifterFix, DropEvent, Message, MissionClock
+    from swarm.world.model import World, WorldError, hidden_parameters
+
+    if not args.time_scale > 0 or args.steps < 1 or args.first_step < 0:
+        raise InputError("--time-scale must be > 0, --steps >= 1 and --first-step >= 0")
+    if not args.read_window > 0:
+        raise InputError(f"--read-window {args.read_window}: must be > 0")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    sc = load_scenario(args.scenario)
+    n = round(sc.duration_s / sc.output_dt_s)
+    if args.first_step + args.steps > n:
+        raise InputError(
+            f"--first-step {args.first_step} + --steps {args.steps}: the scenario has {n} steps"
+        )
+    xi = hidden_parameters(args.truth_seed, len(sc.priors))
+    t0 = time.time()
+    world = World(args.scenario, xi, first_step=args.first_step, gps_error_m=args.gps_error,
+                  seed=args.truth_seed)  # fmt: skip
+    epoch = args.epoch if args.epoch is not None else time.time() + args.start_in
+    scale = float(args.time_scale)
+    lock = threading.Lock()
+    seq = SequenceCounter()
+    served = {"clock": 0, "reads": 0, "refused": 0, "drops_heard": 0}
+
+    def mission_s(unix: float) -> float:
+        return (unix - epoch) * scale
+
+    def put_drop(d: DropEvent) -> None:
+        with lock:
+            world.drop(d.drifter_id, d.agent, d.x_m, d.y_m, mission_s(d.dropped_at))
+
+    def on_drop(_key: str, msg: Message) -> None:
+        if isinstance(msg, DropEvent):
+            try:
+                put_drop(msg)
+                served["drops_heard"] += 1
+            except WorldError as exc:
+                log.warning("world: %s", exc)
+
+    def answer_clock(asked: str, _req: Message | None) -> Iterator[tuple[str, Message]]:
+        served["clock"] += 1
+        yield clock_key(args.mission), MissionClock(
+            src=args.id, seq=seq(), time=time.time(), mission=args.mission, epoch=epoch,
+            time_scale=scale, step_s=world.step_s, first_step=args.first_step, steps=args.steps,
+        )  # fmt: skip
+
+    def answer_read(asked: str, req: Message | None) -> Iterator[tuple[str, Message]]:
+        key = parse_key(asked)  # a concrete key: one drifter, one time
+        if not isinstance(req, DropEvent) or req.drifter_id != key.node:
+            served["refused"] += 1
+            raise WorldError(f"{asked}: the query must carry the drifter's DropEvent")
+        t1 = (key.index or 0) / 1000.0
+        if t1 > mission_s(time.time()) + 1.0:
+            served["refused"] += 1
+            raise WorldError(f"{asked}: the read window ends in the future")
+        put_drop(req)
+        with lock:
+            r = world.read(req.drifter_id, t1, args.read_window)
+        served["reads"] += 1
+        yield asked, DrifterFix(
+            src=args.id, seq=seq(), time=time.time(), mission=args.mission,
+            drifter_id=r.drifter_id, t0_s=r.t0_s, t1_s=r.t1_s, x_m=r.x_m, y_m=r.y_m,
+            velocity=r.velocity, error_bound=r.error_bound,
+        )  # fmt: skip
+
+    stop = threading.Event()
+
+    def _stop(signum: int, _frame: object) -> None:
+        log.info("world: signal %d, stopping", signum)
+        stop.set()
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    cfg = BusConfig.from_args(args.listen, args.connect, args.config)
+    with BusNode(cfg, mission=args.mission, node_id=args.id, role="world", announce=False) as node:
+        node.subscribe(agents_selector(args.mission, "drop"), on_drop)
+        node.declare_queryable(clock_key(args.mission), answer_clock)
+        node.declare_queryable(drifters_selector(args.mission), answer_read)
+        node.announce()
+        print(
+            f"world {args.id}: ready, mission time 0 at {epoch:.3f}, x{scale:g}",
+            flush=True,
+        )
+        while not stop.wait(0.1):
+            if args.duration and time.time() - t0 >= args.duration:
+                break
+        bus = node.counters.snapshot()
+    summary = {
+        "node": args.id,
+        "mission": args.mission,
+        "scenario": sc.name,
+        "param_truth": xi.tolist(),
+        "param_names": list(sc.parameter_names),
+        "param_physical": world.params.tolist(),
+        "epoch": epoch,
+        "time_scale": scale,
+        "drifters": len(world.drifters),
+        "served": served,
+        "bus": bus,
+        "seconds": time.time() - t0,
+    }
+    (out / "world.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (out / "drifters.geojson").write_text(json.dumps(_geojson(world)) + "\n")
+    import numpy as np
+
+    # the true depth at the database's steps, for the report's coverage figure (never on the bus)
+    np.savez_compressed(out / "truth.npz", depth=world.depth[1:], dx=world.dx, dy=world.dy)
+    if not args.json:
+        print(
+            f"world {args.id}: {len(world.drifters)} drifters, {served['reads']} reads", flush=True
+        )
+    return summary
