@@ -340,6 +340,7 @@ class Observer:
 
 def _observe_main(endpoint: str, mission: str) -> int:
     import zenoh
+    import zenoh.ext as zext
 
     conf = zenoh.Config()
     for path, value in (
@@ -360,7 +361,15 @@ def _observe_main(endpoint: str, mission: str) -> int:
 
     with zenoh.open(conf) as session:
         session.declare_subscriber(agents_selector(mission, "state"), on_state)
-        session.declare_subscriber(estimate_key(mission), on_estimate)
+        # as the agents subscribe: an estimate published before this router's route to a
+        # (restarted) ground exists comes from the ground's cache, not only live ones
+        zext.declare_advanced_subscriber(
+            session,
+            estimate_key(mission),
+            on_estimate,
+            history=zext.HistoryConfig(detect_late_publishers=True),
+            recovery=zext.RecoveryConfig(periodic_queries=None, heartbeat=True),
+        )
         while True:
             item = out.get()
             try:
