@@ -1,8 +1,21 @@
 """The UAV agent: plan the swarm's drops locally, drop, measure, and never lose a measurement.
 
 :class:`Agent` runs over any :class:`~swarm.bus.node.Transport` with a durable
-:class:`~agents.outbox.Outbox` and a sensor backend (:class:`SimSensor` in
-simulation: the flood model at hidden parameters).
+:class:`~agents.outbox.Outbox`, a vehicle (:mod:`agents.vehicles`: the
+simulated point mass, or an autopilot over MAVLink) and a drifter sensor
+(:mod:`agents.sensors`).
+
+One planning step ``s`` (mission time ``[s dT, (s + 1) dT)``)
+    At its start the agent plans the swarm's drops (below), publishes its
+    :class:`~swarm.messages.PlanIntent` and flies to its drop cell along the
+    geodesic of the flood cost map (:func:`swarm.routing.legs.plan_leg`). On
+    arrival it releases a drifter and publishes the
+    :class:`~swarm.messages.DropEvent` (at the latest, ``read_window_s``
+    before the step ends, wherever it is then). At the step's end it reads
+    the drifter's track over the last ``read_window_s`` and publishes the
+    :class:`~swarm.messages.Measurement`: the drifter's velocity where it
+    drifted to. A read that fails (the world or the drifter out of reach) is
+    retried until it succeeds; its answer does not depend on when it is made.
 
 Joint planning without a central planner
     At each planning step every agent solves the same joint problem from the
@@ -42,12 +55,13 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
 from agents.outbox import Outbox
+from agents.sensors import Sensor
+from agents.vehicles import Vehicle, VehicleError, VehicleStatus
 from swarm.bus.keys import (
     ack_key,
     agents_selector,
@@ -73,47 +87,14 @@ from swarm.messages import (
     encode,
 )
 from swarm.pce.database import CoefficientDatabase, read_database
+from swarm.routing.missions import simplify_xy
 from swarm.sensing.model import VelocitySurrogate
 from swarm.sensing.reachable import reach_radius_m
 from swarm.sensing.select import plan_drops, plan_two_step_exact
 
-__all__ = ["Agent", "AgentConfig", "Sensor", "SimSensor"]
+__all__ = ["Agent", "AgentConfig"]
 
 log = logging.getLogger(__name__)
-
-
-class Sensor(Protocol):
-    """What the agent measures a drifter with."""
-
-    def measure(self, step: int, cell: tuple[int, int]) -> tuple[tuple[float, float], float]:
-        """((vx, vy) m/s, error bound m/s) of a drifter in ``cell`` at database ``step``."""
-        ...
-
-
-class SimSensor:
-    """The simulated world's drifters: the flood model at hidden parameters, plus bounded noise.
-
-    ``xi_true`` are the hidden normalised parameters; the truth is one run of
-    the scenario's flood model there.
-    """
-
-    def __init__(
-        self, scenario: str, xi_true: NDArray[np.float64], *, delta_m_s: float = 0.05, seed: int = 0
-    ) -> None:
-        from swarm.flood.scenario import load_scenario
-        from swarm.pce.build import run_member
-
-        sc = load_scenario(scenario)
-        mean = np.array([p.mean for p in sc.priors])
-        std = np.array([p.std for p in sc.priors])
-        res = run_member(sc, mean + std * np.asarray(xi_true, dtype=np.float64))
-        self.truth = np.stack([res["vx"], res["vy"]], axis=-1)
-        self.delta = float(delta_m_s)
-        self.rng = np.random.default_rng(seed)
-
-    def measure(self, step: int, cell: tuple[int, int]) -> tuple[tuple[float, float], float]:
-        v = self.truth[step, cell[0], cell[1]] + self.rng.uniform(-self.delta, self.delta, 2)
-        return (float(v[0]), float(v[1])), self.delta
 
 
 @dataclass(frozen=True)
@@ -152,6 +133,8 @@ class AgentConfig:
     peer_timeout_s: float = 3.0
     ground_id: str = "ground"
     max_clock_skew_s: float = 1.0
+    read_window_s: float = 10.0
+    alt_m: float = 50.0
 
     def check(self) -> None:
         """InputError naming the first bad setting."""
@@ -159,6 +142,10 @@ class AgentConfig:
             raise InputError("time_scale, state_hz and peer_timeout_s must be > 0")
         if self.steps < 1 or self.horizon < 1 or self.first_step < 0:
             raise InputError("steps and horizon must be >= 1 and first_step >= 0")
+        if not 0 < self.read_window_s < self.step_s - 1.0:
+            raise InputError(
+                f"read_window_s {self.read_window_s}: must be > 0 and under step_s - 1 s"
+            )
         reach_radius_m(self.speed_m_s, self.step_s, self.tau_s)
 
 
@@ -171,6 +158,7 @@ class Agent:
         cfg: AgentConfig,
         sensor: Sensor,
         *,
+        vehicle: Vehicle | None = None,
         clock: Callable[[], float] = time.time,
     ) -> None:
         cfg.check()
@@ -195,10 +183,24 @@ class Agent:
         self.estimates: list[FloodEstimate] = []  # the latest few, by version
         self.cell: tuple[int, int] = (int(cfg.start_cell[0]), int(cfg.start_cell[1]))
         self.done_step = -1
+        self.vehicle = vehicle
+        self._vehicle_started = False
+        self.vehicle_status: VehicleStatus | None = None
+        self.leg: _Leg | None = None
+        #: drops whose drifters are still to be read: (step, drop, end of the read window, mission s)
+        self.pending: list[tuple[int, DropEvent, float]] = []
+        self._last_read_try: dict[str, float] = {}
+        self.late_drops = 0
+        #: (mission s, x m, y m) of the vehicle every 2 mission s
+        self.track: list[tuple[float, float, float]] = []
+        #: events sent (or re-sent) while the ground was reached only through a peer
+        self.relayed_sent = 0
         self._last_state = -np.inf
         self.events: list[str] = []
         self._skew_warned: set[str] = set()
         self._last_link = "unknown"
+        #: (mission s, state) of every change of the ground link
+        self.link_log: list[tuple[float, str]] = []
         self._pending_announce: DatabaseAnnounce | None = None
         self._last_fetch_try = -np.inf
         self._started = clock()
@@ -225,13 +227,20 @@ class Agent:
                 d = json.loads(p.read_text())
                 self.done_step = int(d["done_step"])
                 self.cell = (int(d["cell"][0]), int(d["cell"][1]))
-            except (ValueError, KeyError, TypeError) as exc:
+                self.pending = [
+                    (int(st), decode(bytes.fromhex(hx), DropEvent), float(t1))
+                    for st, hx, t1 in d.get("pending", [])
+                ]
+            except (ValueError, KeyError, TypeError, SwarmError) as exc:
                 raise InputError(f"{p}: not an agent progress file ({exc})") from exc
 
     def _save_progress(self) -> None:
         p = self._progress_path()
         tmp = p.with_suffix(".tmp")
-        tmp.write_text(json.dumps({"done_step": self.done_step, "cell": list(self.cell)}))
+        pending = [[st, encode(d).hex(), t1] for st, d, t1 in self.pending]
+        tmp.write_text(
+            json.dumps({"done_step": self.done_step, "cell": list(self.cell), "pending": pending})
+        )
         with open(tmp, "rb") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, p)
@@ -256,6 +265,8 @@ class Agent:
             s.close()
         self._subs.clear()
         self.outbox.close()
+        if self.vehicle is not None:
+            self.vehicle.close()
 
     def run(self, stop: threading.Event, *, poll_s: float = 0.02) -> None:
         """Call :meth:`tick` until ``stop`` is set or the mission is flown and acknowledged."""
@@ -265,8 +276,13 @@ class Agent:
                 break
 
     def finished(self) -> bool:
-        """Every step flown and every event acknowledged."""
-        return self.done_step >= self.cfg.steps - 1 and self.outbox.depth() == 0
+        """Every step flown, every drifter read and every event acknowledged."""
+        return (
+            self.done_step >= self.cfg.steps - 1
+            and self.leg is None
+            and not self.pending
+            and self.outbox.depth() == 0
+        )
 
     # ------------------------------------------------------------------ handlers
     def _check_clock(self, msg: Message) -> None:
@@ -340,9 +356,15 @@ class Agent:
         t = self.clock() if now is None else now
         return int(np.floor((t - self.cfg.epoch) * self.cfg.time_scale / self.cfg.step_s))
 
+    def mission_time(self, now: float | None = None) -> float:
+        """Mission seconds at unix time ``now`` (negative before the epoch)."""
+        t = self.clock() if now is None else now
+        return (t - self.cfg.epoch) * self.cfg.time_scale
+
     def tick(self) -> None:
-        """Publish state when due, re-send due events, fly the next step when it starts."""
+        """Publish state when due, re-send due events, start, fly and finish steps."""
         now = self.clock()
+        self._poll_vehicle()
         if now - self._last_state >= 1.0 / self.cfg.state_hz:
             self._last_state = now
             self.publish_state()
@@ -354,12 +376,19 @@ class Agent:
         s = self.mission_step(now)
         # a (re)started agent first listens for its peers' states, or it would plan alone
         listening = now - self._started < min(2.0 / self.cfg.state_hz, self.cfg.peer_timeout_s)
-        if self.done_step < s < self.cfg.steps and not listening:
-            self.fly_step(s)
+        if self.leg is not None:
+            st = self.vehicle_status
+            if (st is not None and st.arrived) or self.mission_time(now) >= self.leg.drop_by_s:
+                self._drop(now)
+        if self.leg is None and self.done_step < s < self.cfg.steps and not listening:
+            self.start_step(s)
+        self._read_drifters(now)
 
     def _resend(self, kind: str, payload: bytes, now: float) -> None:
         msg = decode(payload)
         fresh = dataclasses.replace(msg, seq=self._seq(), time=now)
+        if self.t.link_state(self.cfg.ground_id) == "relayed":
+            self.relayed_sent += 1
         key = (drop_key if kind == "drop" else measurement_key)(self.mission, self.id)
         self.t.publish_reliable(key, fresh)
         self.outbox.mark_sent([self._msg_id(msg)], now, kind=kind)
@@ -379,11 +408,20 @@ class Agent:
         if link != self._last_link:
             log.info("agent %s: ground link %s -> %s", self.id, self._last_link, link)
             self._last_link = link
+            self.link_log.append((round(self.mission_time(), 2), link))
+        v = self.vehicle_status
+        x, y = (
+            ((self.cell[1] + 0.5) * hx, (self.cell[0] + 0.5) * hy) if v is None else (v.x_m, v.y_m)
+        )
+        mode = "idle" if self.done_step < 0 and self.leg is None else "measure"
+        if self.leg is not None:
+            mode = "transit"
         st = AgentState(
             src=self.id, seq=self._seq(), time=self.clock(), mission=self.mission,
-            agent=self.id, x_m=(self.cell[1] + 0.5) * hx, y_m=(self.cell[0] + 0.5) * hy,
-            alt_m=50.0, vx_mps=0.0, vy_mps=0.0, battery=1.0,
-            mode="measure" if self.done_step >= 0 else "idle", link=link,
+            agent=self.id, x_m=x, y_m=y, alt_m=0.0 if v is None else v.alt_m,
+            vx_mps=0.0 if v is None else v.vx_mps, vy_mps=0.0 if v is None else v.vy_mps,
+            battery=1.0 if v is None or not np.isfinite(v.battery) else min(max(v.battery, 0), 1),
+            mode=mode, link=link,
             estimate_version=self.estimate.version if self.estimate else 0,
             queue_depth=self.outbox.depth(), plan_step=max(self.done_step, 0),
         )  # fmt: skip
@@ -470,25 +508,28 @@ class Agent:
         c = plan.cells[me, 0]
         return (int(c[0]), int(c[1])), team, plan.cells
 
-    def _fly_leg(self, step: int, t: int, cell: tuple[int, int]) -> None:
-        """The leg to the drop: the geodesic over the estimated flood when it fits the reach.
+    def _plan_leg(self, step: int, t: int, cell: tuple[int, int]) -> list[tuple[float, float]]:
+        """The route to the drop (local x, y in m): the geodesic over the estimated flood when it
+        fits the reach, else straight.
 
         Counts the flooded cells inspected on the way, and what the straight
         leg would have inspected (:func:`swarm.routing.legs.plan_leg`).
         """
+        hx, hy = self._spacing()
+        end = ((cell[1] + 0.5) * hx, (cell[0] + 0.5) * hy)
         est = self._estimate_for(step) or self.estimate
         if est is None or self.db is None or self.cell == cell:
-            return
+            return [end]
         from swarm.routing.legs import plan_leg
 
         idx = int(np.clip(t - est.first_step, 0, est.flooded.shape[0] - 1))
         flooded = np.asarray(est.flooded[idx], dtype=bool)
         budget = reach_radius_m(self.cfg.speed_m_s, self.cfg.step_s, self.cfg.tau_s)
         try:
-            leg = plan_leg(flooded, self.cell, cell, self._spacing(), budget_m=budget)
+            leg = plan_leg(flooded, self.cell, cell, (hx, hy), budget_m=budget)
         except SwarmError as exc:  # a bad estimate must not stop the mission
-            log.warning("agent %s: no leg for step %d: %s", self.id, step, exc)
-            return
+            log.warning("agent %s: no geodesic leg for step %d: %s", self.id, step, exc)
+            return [end]
         c = self.coverage
         c["legs"] += 1
         c["geodesic_legs"] += int(leg.geodesic)
@@ -496,16 +537,48 @@ class Agent:
         c["flooded_cells"] += leg.flooded_cells
         c["straight_distance_m"] += leg.straight_length_m
         c["straight_flooded_cells"] += leg.straight_flooded_cells
+        xs = (leg.points[:, 1] + 0.5) * hx
+        ys = (leg.points[:, 0] + 0.5) * hy
+        keep = simplify_xy(xs, ys, 0.25 * min(hx, hy))[1:]  # the vehicle is at the first point
+        return [(float(xs[i]), float(ys[i])) for i in keep] or [end]
 
-    def fly_step(self, step: int) -> None:
-        """Plan, announce the intent, drop, measure; events go through the outbox."""
+    # ------------------------------------------------------------------ the vehicle
+    def _ensure_vehicle(self) -> Vehicle:
+        if self.vehicle is None:
+            from agents.vehicles.sim import SimVehicle
+
+            hx, hy = self._spacing()
+            self.vehicle = SimVehicle(
+                (self.cell[1] + 0.5) * hx, (self.cell[0] + 0.5) * hy, clock=self.mission_time,
+                speed_m_s=1.2 * self.cfg.speed_m_s, alt_m=self.cfg.alt_m,
+            )  # fmt: skip
+        if not self._vehicle_started:
+            info = self.vehicle.start()
+            self._vehicle_started = True
+            log.info("agent %s: vehicle %s (%s) ready", self.id, info.kind, info.autopilot)
+        return self.vehicle
+
+    def _poll_vehicle(self) -> None:
+        if self.vehicle is None or not self._vehicle_started:
+            return
+        try:
+            st = self.vehicle.status()
+        except VehicleError as exc:
+            log.warning("agent %s: vehicle status: %s", self.id, exc)
+            return
+        self.vehicle_status = st
+        tau = self.mission_time()
+        if not self.track or tau - self.track[-1][0] >= 2.0:
+            self.track.append((round(tau, 2), round(st.x_m, 2), round(st.y_m, 2)))
+
+    # ------------------------------------------------------------------ one step
+    def start_step(self, step: int) -> None:
+        """Plan step ``step``, announce the intent and send the vehicle to the drop cell."""
         cell, team, cells = self.plan(step)
         t = self.cfg.first_step + step
         now = self.clock()
-        m = self.mission
-        hx, hy = self._spacing()
         intent = PlanIntent(
-            src=self.id, seq=self._seq(), time=now, mission=m, agent=self.id,
+            src=self.id, seq=self._seq(), time=now, mission=self.mission, agent=self.id,
             estimate_version=self.estimate.version if self.estimate else 0,
             first_step=t, cells=cells[team.index(self.id)],
             drop_times=np.asarray(
@@ -514,34 +587,109 @@ class Agent:
                 dtype=np.float64,
             ),
         )  # fmt: skip
-        self.t.publish(plan_key(m, self.id), intent)
-        x, y = (cell[1] + 0.5) * hx, (cell[0] + 0.5) * hy
+        self.t.publish(plan_key(self.mission, self.id), intent)
+        self.plans.append((step, team, np.asarray(cells).copy()))
+        route = self._plan_leg(step, t, cell) if self.db is not None else []
+        step_end = (step + 1) * self.cfg.step_s
+        self.leg = _Leg(step, t, cell, drop_by_s=step_end - self.cfg.read_window_s - 1.0)
+        if route and self.db is not None:
+            try:
+                self._ensure_vehicle().fly_route(route, self.cfg.alt_m)
+                self.vehicle_status = None  # the last status was of the previous route
+            except VehicleError as exc:  # the drop happens where the vehicle is
+                log.warning("agent %s: step %d: the vehicle refused the route: %s",
+                            self.id, step, exc)  # fmt: skip
+        else:
+            self.leg = dataclasses.replace(self.leg, drop_by_s=-np.inf)  # drop right here
+        self.events.append(f"step {step}: team {team}, drop {cell}")
+        log.info("agent %s: step %d, team %s, to %s", self.id, step, team, cell)
+
+    def _drop(self, now: float) -> None:
+        """Release the drifter where the vehicle is; the drop event goes through the outbox."""
+        leg = self.leg
+        assert leg is not None
+        hx, hy = self._spacing()
+        st = self.vehicle_status
+        if st is not None and self.vehicle is not None:
+            try:
+                self.vehicle.release()
+            except VehicleError as exc:
+                log.warning("agent %s: release at step %d: %s", self.id, leg.step, exc)
+            x, y = st.x_m, st.y_m
+            if not st.arrived:
+                self.late_drops += 1
+                log.warning("agent %s: step %d: not at the drop cell in time, dropping here",
+                            self.id, leg.step)  # fmt: skip
+        else:
+            x, y = (leg.cell[1] + 0.5) * hx, (leg.cell[0] + 0.5) * hy
+        ny, nx = (self.sur.shape[1], self.sur.shape[2]) if self.sur is not None else (2**31, 2**31)
+        cell = (int(np.clip(y // hy, 0, ny - 1)), int(np.clip(x // hx, 0, nx - 1)))
         drop = DropEvent(
-            src=self.id, seq=self._seq(), time=now, mission=m,
-            drop_id=f"{self.id}-d{step}", drifter_id=f"{self.id}-s{step}", agent=self.id,
-            step=t, x_m=x, y_m=y, cell=cell, dropped_at=now,
+            src=self.id, seq=self._seq(), time=now, mission=self.mission,
+            drop_id=f"{self.id}-d{leg.step}", drifter_id=f"{self.id}-s{leg.step}", agent=self.id,
+            step=leg.t, x_m=float(x), y_m=float(y), cell=cell, dropped_at=now,
         )  # fmt: skip
-        v, bound = self.sensor.measure(t, cell)
-        meas = Measurement(
-            src=self.id, seq=self._seq(), time=now, mission=m,
-            measurement_id=f"{self.id}-m{step}", drop_id=drop.drop_id,
-            drifter_id=drop.drifter_id, agent=self.id, step=t, cell=cell, x_m=x, y_m=y,
-            velocity=v, error_bound=(bound, bound), measured_at=now,
-        )  # fmt: skip
-        for kind, msg, mid in (
-            ("drop", drop, drop.drop_id),
-            ("measurement", meas, meas.measurement_id),
-        ):
-            self.outbox.put(mid, kind, encode(msg), at=now)  # durable before it is sent
-            key = (drop_key if kind == "drop" else measurement_key)(m, self.id)
-            self.t.publish_reliable(key, msg)
-            self.outbox.mark_sent([mid], now, kind=kind)
-        self._fly_leg(step, t, cell)
+        self._send_event("drop", drop, drop.drop_id, now)
         self.cell = cell
         with self._lock:
-            self.drops.setdefault(self.id, {})[t] = cell
-        self.done_step = step
+            self.drops.setdefault(self.id, {})[leg.t] = cell
+        # the read window ends with the step, or later when the drop came late
+        t1 = max((leg.step + 1) * self.cfg.step_s, self.mission_time(now) + self.cfg.read_window_s)
+        self.pending.append((leg.step, drop, t1))
+        self.done_step = leg.step
+        self.leg = None
         self._save_progress()
-        self.plans.append((step, team, np.asarray(cells).copy()))
-        self.events.append(f"step {step}: team {team}, drop {cell}")
-        log.info("agent %s: step %d, team %s, drop at %s, v = %s", self.id, step, team, cell, v)
+        log.info("agent %s: step %d, dropped %s at %s", self.id, drop.step, drop.drifter_id, cell)
+
+    def _send_event(self, kind: str, msg: Message, mid: str, now: float) -> None:
+        self.outbox.put(mid, kind, encode(msg), at=now)  # durable before it is sent
+        if self.t.link_state(self.cfg.ground_id) == "relayed":
+            self.relayed_sent += 1
+        key = (drop_key if kind == "drop" else measurement_key)(self.mission, self.id)
+        self.t.publish_reliable(key, msg)
+        self.outbox.mark_sent([mid], now, kind=kind)
+
+    def _read_drifters(self, now: float) -> None:
+        """Read every drifter whose window has ended; a failed read is tried again in 1 s."""
+        if not self.pending:
+            return
+        tau = self.mission_time(now)
+        hx, hy = self._spacing()
+        done = []
+        for i, (step, drop, t1) in enumerate(self.pending):
+            if tau < t1 or now - self._last_read_try.get(drop.drifter_id, -np.inf) < 1.0:
+                continue
+            self._last_read_try[drop.drifter_id] = now
+            try:
+                r = self.sensor.read(drop, t1)
+            except SwarmError as exc:  # the world refused: the reading is lost, say so
+                log.error("agent %s: drifter %s cannot be read: %s", self.id, drop.drifter_id, exc)
+                done.append(i)
+                continue
+            if r is None:
+                continue
+            ny, nx = (self.sur.shape[1], self.sur.shape[2]) if self.sur is not None else (1, 1)
+            cell = (int(np.clip(r.y_m // hy, 0, ny - 1)), int(np.clip(r.x_m // hx, 0, nx - 1)))
+            meas = Measurement(
+                src=self.id, seq=self._seq(), time=now, mission=self.mission,
+                measurement_id=f"{self.id}-m{step}", drop_id=drop.drop_id,
+                drifter_id=drop.drifter_id, agent=self.id, step=drop.step, cell=cell,
+                x_m=r.x_m, y_m=r.y_m, velocity=r.velocity, error_bound=r.error_bound,
+                measured_at=now,
+            )  # fmt: skip
+            self._send_event("measurement", meas, meas.measurement_id, now)
+            done.append(i)
+            log.info("agent %s: step %d, drifter at %s, v = %s", self.id, step, cell, r.velocity)
+        if done:
+            self.pending = [p for i, p in enumerate(self.pending) if i not in done]
+            self._save_progress()
+
+
+@dataclass(frozen=True)
+class _Leg:
+    """The step being flown: to ``cell``, dropping by mission time ``drop_by_s`` at the latest."""
+
+    step: int
+    t: int
+    cell: tuple[int, int]
+    drop_by_s: float

@@ -2,9 +2,13 @@
 
 Opens the bus (an in-process Zenoh router) and runs
 :class:`~agents.agent.Agent` until the mission is flown and every event is
-acknowledged, or SIGINT / SIGTERM. The vehicle backend here is the
-simulator: a sensor reading the flood model at hidden parameters
-(``--truth-seed``); the MAVLink backend comes with the mission-run issue.
+acknowledged, or SIGINT / SIGTERM.
+
+Mission time comes from ``--epoch`` / ``--time-scale`` / ``--first-step`` /
+``--steps``, or, without ``--epoch``, from the mission clock on the bus
+(``swarm/<m>/clock``, served by ``swarm world`` in simulation). Drifters are
+read from the simulated world (:class:`~agents.sensors.WorldSensor`); the
+vehicle is the simulated point mass.
 """
 
 from __future__ import annotations
@@ -14,7 +18,6 @@ import logging
 import signal
 import threading
 import time
-import zlib
 from pathlib import Path
 from typing import Any
 
@@ -45,8 +48,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--first-step", type=int, default=10, help="database step of planning step 0")
     p.add_argument("--steps", type=int, default=10)
     p.add_argument("--horizon", type=int, default=2)
-    p.add_argument("--scenario", default="canyon", help="scenario of the simulated world")
-    p.add_argument("--truth-seed", type=int, default=0, help="seed of the hidden parameters")
+    p.add_argument(
+        "--clock-timeout", type=float, default=60.0, help="s to wait for the mission clock"
+    )
     p.add_argument(
         "--timeout", type=float, default=0.0, help="give up after this many s (0: never)"
     )
@@ -61,29 +65,45 @@ def _cell(text: str) -> tuple[int, int]:
     return r, c
 
 
+def _vehicle_summary(agent: Any) -> dict[str, Any]:
+    v = agent.vehicle
+    st = agent.vehicle_status
+    out: dict[str, Any] = {"kind": type(v).__name__ if v is not None else None}
+    if st is not None:
+        out.update(x_m=st.x_m, y_m=st.y_m, battery=st.battery, mode=st.mode)
+    if v is not None and hasattr(v, "distance_m"):
+        out["distance_m"] = float(v.distance_m)
+    return out
+
+
+def _timing(node: Any, args: argparse.Namespace, stop: threading.Event) -> tuple | None:
+    """(epoch, time scale, first step, steps): from the flags, or from the mission clock."""
+    from swarm.bus.keys import clock_key
+    from swarm.messages import MissionClock
+
+    if args.epoch is not None:
+        return args.epoch, args.time_scale, args.first_step, args.steps
+    end = time.monotonic() + args.clock_timeout
+    while time.monotonic() < end and not stop.is_set():
+        for _, msg in node.query(clock_key(args.mission), timeout=2.0):
+            if isinstance(msg, MissionClock):
+                log.info("agent %s: mission clock from %s: epoch %.3f, x%g, steps %d..%d",
+                         args.id, msg.src, msg.epoch, msg.time_scale, msg.first_step,
+                         msg.first_step + msg.steps - 1)  # fmt: skip
+                return msg.epoch, msg.time_scale, msg.first_step, msg.steps
+        stop.wait(0.5)
+    return None
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """Fly the mission; return the summary."""
-    from agents.agent import Agent, AgentConfig, SimSensor
+    from agents.agent import Agent, AgentConfig
+    from agents.sensors import WorldSensor
     from swarm.bus.config import BusConfig
     from swarm.bus.node import BusNode
-    from swarm.flood.scenario import load_scenario
-    from swarm.sim import hidden_parameters
 
     bus_cfg = BusConfig.from_args(args.listen, args.connect, args.config)
-    k = len(load_scenario(args.scenario).priors)
-    sensor = SimSensor(
-        args.scenario, hidden_parameters(args.truth_seed, k), seed=zlib.crc32(args.id.encode())
-    )
-    cfg = AgentConfig(
-        agent_id=args.id,
-        start_cell=_cell(args.start_cell),
-        data_dir=Path(args.data_dir or f"agent-{args.id}"),
-        epoch=args.epoch if args.epoch is not None else time.time() + 5.0,
-        time_scale=args.time_scale,
-        first_step=args.first_step,
-        steps=args.steps,
-        horizon=args.horizon,
-    )
+    start_cell = _cell(args.start_cell)
     stop = threading.Event()
 
     def _stop(signum: int, _frame: object) -> None:
@@ -99,7 +119,19 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     with BusNode(
         bus_cfg, mission=args.mission, node_id=args.id, role="agent", announce=False
     ) as node:
-        agent = Agent(node, cfg, sensor)
+        timing = _timing(node, args, stop)
+        if timing is None:
+            raise InputError(
+                f"no mission clock on the bus within {args.clock_timeout:g} s "
+                "(start `swarm world`, or give --epoch)"
+            )
+        epoch, scale, first, steps = timing
+        cfg = AgentConfig(
+            agent_id=args.id, start_cell=start_cell,
+            data_dir=Path(args.data_dir or f"agent-{args.id}"), epoch=epoch, time_scale=scale,
+            first_step=first, steps=steps, horizon=args.horizon,
+        )  # fmt: skip
+        agent = Agent(node, cfg, WorldSensor(node))
         try:
             agent.start()
             node.announce()
@@ -120,6 +152,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 "finished": agent.finished(),
                 "estimate_version": agent.estimate.version if agent.estimate else 0,
                 "coverage": agent.coverage,
+                "late_drops": agent.late_drops,
+                "relayed_sent": agent.relayed_sent,
+                "link_log": agent.link_log,
+                "track": agent.track,
+                "vehicle": _vehicle_summary(agent),
                 "plans": [
                     {"step": s, "team": team, "cells": cells.tolist()}
                     for s, team, cells in agent.plans

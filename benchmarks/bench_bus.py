@@ -20,7 +20,7 @@ same run:
     One-way latency, not a round trip.
 ``failover``
     Ground G, agents A and B. A connects to G through a
-    :class:`linkemu.LinkEmulator` and to B; B connects to G. G publishes a
+    :class:`swarm.bus.linkemu.LinkEmulator` and to B; B connects to G. G publishes a
     small ``FloodEstimate`` every ``--estimate-ms`` (reliable), A publishes
     a ``DropEvent`` every 20 ms (reliable, application ids ``a-<n>``). The
     emulator cuts A-G like a drop rule (it swallows bytes) for ``--hold-s``,
@@ -79,7 +79,6 @@ from typing import Any, cast
 
 import numpy as np
 import zenoh
-from linkemu import LinkEmulator
 
 from swarm.bus.config import BusConfig
 from swarm.bus.keys import (
@@ -89,6 +88,7 @@ from swarm.bus.keys import (
     estimate_key,
     state_key,
 )
+from swarm.bus.linkemu import LinkEmulator
 from swarm.bus.node import (
     DEFAULT_CHUNK_BYTES,
     BusNode,

@@ -170,6 +170,11 @@ def _build_parser() -> argparse.ArgumentParser:
 
     sim_args(sim)
 
+    world = sub.add_parser("world", help="the simulated world (truth, drifters) on the bus")
+    from swarm.world.process import add_arguments as world_args
+
+    world_args(world)
+
     agent = sub.add_parser("agent", help="one UAV agent process on the bus")
     from agents.process import add_arguments as agent_args
 
@@ -241,6 +246,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             from swarm import sim as sim_module
 
             result = sim_module.run(args)
+        elif args.command == "world":
+            from swarm.world import process as world_process
+
+            _logging()
+            result = world_process.run(args)
         elif args.command == "agent":
             from agents import process as agent_process
 

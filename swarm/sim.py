@@ -1,18 +1,29 @@
 """``swarm sim``: a whole mission on one machine, every role its own OS process.
 
 1. Build the scenario's PCE database, or reuse it from ``--out``.
-2. Start the ground station (``swarm ground``) on a free loopback port, and
-   wait until it is serving.
+2. Start the ground station (``swarm ground``) and the world (``swarm
+   world``: the hidden truth, the drifters and the mission clock) on free
+   loopback ports, and wait until both serve.
 3. Start N agents (``swarm agent``). Each is a Zenoh router that listens on
    its own port and connects to the ground and to every earlier agent (a
-   mesh), with a common epoch and a time scale: at ``--time-scale 90``, a
-   90 s planning step takes 1 s of wall time.
-4. Wait until every agent has flown its steps and had every event
-   acknowledged. Then stop the ground with SIGTERM; it prints its summary.
-5. Report what landed: measurements stored, once each; the final estimate
-   against the hidden parameters of the simulated world; and each step's
-   joint plans, which must agree across agents. Write ``report.json``,
-   ``report.md``, ``mission.png`` and every process's log in ``--out``.
+   mesh); the world is a leaf behind the ground, so it relays nothing. The
+   agents take the mission's time from the world's clock: at ``--speedup
+   30`` a 90 s planning step takes 3 s of wall time.
+4. ``--cut-link AGENT@T1-T2`` routes that agent's ground link through a
+   userspace TCP proxy (:class:`~swarm.bus.linkemu.LinkEmulator`) that
+   swallows every byte from mission time T1 to T2, so its traffic goes
+   through a peer.
+5. Wait until every agent has flown its steps, read its drifters and had
+   every event acknowledged. Then stop the ground and the world with
+   SIGTERM; they print their summaries.
+6. Report: measurements stored, once each; the estimate and its interval
+   against the hidden parameters per step; the agents' joint plans, which
+   must agree; coverage and distance per UAV; link changes and relayed
+   events; with ``--baseline random``, the same truth and starts flown by a
+   random policy (the offline experiment, :mod:`swarm.sensing.experiment`).
+   Artifacts in ``--out``: ``report.json``, ``report.md``, ``mission.png``,
+   ``uncertainty.png``, ``tracks.geojson``, ``drifters.geojson``, the ground's
+   SQLite store and every process's log.
 
 It exits 0 when every measurement landed exactly once and the agents agreed
 on every joint plan. It exits 1, with one line saying what went wrong,
@@ -24,6 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -35,26 +47,33 @@ from typing import Any
 import numpy as np
 
 from swarm.errors import InputError, SwarmError
+from swarm.world.model import hidden_parameters
 
-__all__ = ["add_arguments", "hidden_parameters", "run"]
+__all__ = ["add_arguments", "hidden_parameters", "parse_cut", "run"]
 
 
 class SimError(SwarmError):
     """The mission did not complete (a process failed, or events were lost)."""
 
 
-def hidden_parameters(seed: int, k: int) -> np.ndarray:
-    """The simulated world's parameters (prior standard deviations), from ``seed``."""
-    return np.clip(np.random.default_rng([seed, 7]).standard_normal(k), -2.5, 2.5)
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Flags of ``swarm sim``."""
-    p.add_argument("--agents", type=int, default=2)
-    p.add_argument("--steps", type=int, default=10, help="planning steps of 90 s")
+    p.add_argument("--agents", type=int, default=3)
     p.add_argument(
-        "--time-scale", "--speedup", type=float, default=45.0, help="mission s per wall s"
+        "--steps", type=int, default=None, help="planning steps of 90 s (default: the scenario's)"
     )
+    p.add_argument(
+        "--time-scale", "--speedup", type=float, default=30.0, help="mission s per wall s"
+    )
+    p.add_argument(
+        "--cut-link",
+        action="append",
+        default=[],
+        metavar="AGENT@T1-T2",
+        help="cut that agent's ground link from mission time T1 to T2 (s, or with m: minutes)",
+    )
+    p.add_argument("--baseline", choices=["none", "random"], default="none",
+                   help="also fly a baseline policy on the same truth (offline)")  # fmt: skip
     p.add_argument("--scenario", default="canyon")
     p.add_argument(
         "--truth-seed", "--seed", type=int, default=0, help="seed of the hidden parameters"
@@ -63,7 +82,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--order", type=int, default=2)
     p.add_argument("--mission", default="sim")
     p.add_argument("--out", default="out/sim", help="report, picture, logs, stores")
-    p.add_argument("--startup", type=float, default=8.0, help="s from launch to step 0")
+    p.add_argument("--startup", type=float, default=10.0, help="s from launch to step 0")
     p.add_argument("--json", action="store_true", help="print one JSON report on stdout")
     p.add_argument("--no-progress", action="store_true")
 
@@ -167,22 +186,106 @@ def _picture(db_path: Path, ground: dict[str, Any], out: Path, first: int, steps
     plt.close(fig)
 
 
+def parse_cut(text: str) -> tuple[str, float, float]:
+    """``uav2@300-600`` (mission s) or ``uav2@5m-10m`` -> ("uav2", 300.0, 600.0)."""
+
+    def secs(v: str) -> float:
+        v = v.strip()
+        return float(v[:-1]) * 60.0 if v.endswith("m") else float(v)
+
+    try:
+        agent, span = text.split("@", 1)
+        t1, t2 = (secs(v) for v in span.split("-", 1))
+    except ValueError:
+        raise InputError(f"--cut-link {text!r}: expected AGENT@T1-T2, e.g. uav2@300-600") from None
+    if not agent or not 0 <= t1 < t2:
+        raise InputError(f"--cut-link {text!r}: need an agent and 0 <= T1 < T2")
+    return agent, t1, t2
+
+
+class _Monitor:
+    """A read-only node behind the ground: the agents' states and the estimate, for progress."""
+
+    def __init__(self, mission: str, ground_port: int) -> None:
+        from swarm.bus.config import BusConfig
+        from swarm.bus.keys import agents_selector, estimate_key
+        from swarm.bus.node import BusNode
+
+        cfg = BusConfig.from_args([], [f"tcp/127.0.0.1:{ground_port}"])
+        self.node = BusNode(cfg, mission=mission, node_id="sim-monitor", role="monitor")
+        self.states: dict[str, Any] = {}
+        self.version = 0
+        self.node.subscribe(agents_selector(mission, "state"), self._state, reliable=False)
+        self.node.subscribe(estimate_key(mission), self._estimate)
+
+    def _state(self, _key: str, msg: Any) -> None:
+        self.states[msg.agent] = msg
+
+    def _estimate(self, _key: str, msg: Any) -> None:
+        self.version = max(self.version, int(msg.version))
+
+    def line(self) -> str:
+        links = " ".join(
+            f"{a}:{st.link[0]}{st.queue_depth or ''}" for a, st in sorted(self.states.items())
+        )
+        return f"estimate v{self.version} | {links}"
+
+    def close(self) -> None:
+        self.node.close()
+
+
+def _world_epoch(path: Path) -> float:
+    """The epoch the world announced in its ready line ("... mission time 0 at <unix>, ...")."""
+    m = re.search(r"mission time 0 at ([0-9.]+)", path.read_text(errors="replace"))
+    if m is None:
+        raise SimError(f"the world did not announce its clock (see {path})")
+    return float(m.group(1))
+
+
+def _say(progress: bool, text: str) -> None:
+    if progress:
+        from tqdm import tqdm
+
+        tqdm.write(text, file=sys.stderr)
+
+
+def _stop_all(procs: dict[str, tuple[subprocess.Popen[bytes], Path]], names: list[str]) -> None:
+    for n in names:
+        p = procs.get(n)
+        if p is not None and p[0].poll() is None:
+            p[0].send_signal(signal.SIGTERM)
+    for n in names:
+        p = procs.get(n)
+        if p is None:
+            continue
+        try:
+            p[0].wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            p[0].kill()
+            p[0].wait()
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """Run the mission; return the report (raises SimError when it failed)."""
     from swarm.cli import check_out_dir
     from swarm.flood.scenario import load_scenario
     from swarm.pce.build import build_database
-    from swarm.sensing.reachable import reach_radius_m
 
-    if args.agents < 1 or args.steps < 1 or not args.time_scale > 0:
+    scenario = load_scenario(args.scenario)
+    n_steps_db = round(scenario.duration_s / scenario.output_dt_s)
+    steps = n_steps_db if args.steps is None else int(args.steps)
+    if args.agents < 1 or steps < 1 or not args.time_scale > 0:
         raise InputError("--agents and --steps must be >= 1, --time-scale > 0")
+    if steps > n_steps_db:
+        raise InputError(f"--steps {steps}: the scenario has {n_steps_db} steps")
+    ids = [f"uav{i + 1}" for i in range(args.agents)]
+    cuts = [parse_cut(c) for c in args.cut_link]
+    for agent, _, _ in cuts:
+        if agent not in ids:
+            raise InputError(f"--cut-link {agent}: no such agent (agents are {', '.join(ids)})")
     out = check_out_dir(args.out)
     logs = out / "logs"
     logs.mkdir(parents=True, exist_ok=True)
-    scenario = load_scenario(args.scenario)
-    n_steps_db = round(scenario.duration_s / scenario.output_dt_s)
-    if args.steps > n_steps_db:
-        raise InputError(f"--steps {args.steps}: the scenario has {n_steps_db} steps")
     progress = not args.no_progress and not args.json
     db_path = out / f"pce-{scenario.name}-o{args.order}-m{args.members}.h5"
     if not db_path.exists():
@@ -192,84 +295,173 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             scenario, db_path, members=args.members, holdout=10, order=args.order,
             progress=progress,
         )  # fmt: skip
-    first = n_steps_db - args.steps
-    for sub in ("ground", *(f"uav{i + 1}" for i in range(args.agents))):
+    first = n_steps_db - steps
+    for sub in ("ground", "world", *ids):
         for stale in ("ground.sqlite", "ground.sqlite-wal", "ground.sqlite-shm", "outbox.sqlite",
-                      "outbox.sqlite-wal", "outbox.sqlite-shm", "progress.json"):  # fmt: skip
+                      "outbox.sqlite-wal", "outbox.sqlite-shm", "progress.json", "world.json",
+                      "truth.npz"):  # fmt: skip
             (out / sub / stale).unlink(missing_ok=True)
     from swarm.sensing.warmup import warm_up
 
     if progress:
         print("swarm sim: compiling the planners (cached after the first run)", file=sys.stderr)
     warm_up()  # the agents then load the kernels from the on-disk cache
-    ports = _free_ports(args.agents + 1)
+    ports = _free_ports(args.agents + 2)
+    g_port, w_port, a_ports = ports[0], ports[1], ports[2:]
     py = [sys.executable, "-m", "swarm.cli"]
     procs: dict[str, tuple[subprocess.Popen[bytes], Path]] = {}
+    proxies: dict[str, Any] = {}
+    monitor: _Monitor | None = None
+    step_wall = scenario.output_dt_s / args.time_scale
     t0 = time.time()
+    epoch = 0.0
+    outages: list[dict[str, Any]] = []
     try:
         procs["ground"] = _spawn(
-            [*py, "ground", "--mission", args.mission, "--listen", f"tcp/127.0.0.1:{ports[0]}",
+            [*py, "ground", "--mission", args.mission, "--listen", f"tcp/127.0.0.1:{g_port}",
              "--data-dir", str(out / "ground"), "--database", str(db_path),
-             "--estimate-period", "0.2", "--json"],
+             "--scenario", args.scenario, "--estimate-period", "0.2", "--json"],
             logs, "ground",
         )  # fmt: skip
         _wait_for(procs["ground"][1], "ready", procs["ground"][0], 120.0)
-        radius = reach_radius_m()
-        starts = _starts(db_path, args.agents, first, radius)
-        epoch = time.time() + args.startup
-        step_wall = 90.0 / args.time_scale
-        for i in range(args.agents):
-            aid = f"uav{i + 1}"
-            conn = [f"tcp/127.0.0.1:{ports[0]}"] + [
-                f"tcp/127.0.0.1:{ports[j + 1]}" for j in range(i)
-            ]
+        procs["world"] = _spawn(
+            [*py, "world", "--mission", args.mission, "--listen", f"tcp/127.0.0.1:{w_port}",
+             "--connect", f"tcp/127.0.0.1:{g_port}", "--scenario", args.scenario,
+             "--truth-seed", str(args.truth_seed), "--first-step", str(first),
+             "--steps", str(steps), "--time-scale", repr(args.time_scale),
+             "--start-in", repr(args.startup), "--out", str(out / "world"), "--json"],
+            logs, "world",
+        )  # fmt: skip
+        _wait_for(procs["world"][1], "ready", procs["world"][0], 120.0)
+        epoch = _world_epoch(procs["world"][1])
+        from swarm.bus.linkemu import LinkEmulator
+        from swarm.sensing.reachable import reach_radius_m
+
+        starts = _starts(db_path, args.agents, first, reach_radius_m())
+        for agent, _, _ in cuts:
+            if agent not in proxies:
+                proxies[agent] = LinkEmulator(("127.0.0.1", g_port))
+        for i, aid in enumerate(ids):
+            ground_ep = (
+                f"tcp/127.0.0.1:{proxies[aid].port}" if aid in proxies
+                else f"tcp/127.0.0.1:{g_port}"
+            )  # fmt: skip
+            conn = [ground_ep] + [f"tcp/127.0.0.1:{a_ports[j]}" for j in range(i)]
             cmd = [*py, "agent", "--id", aid, "--mission", args.mission,
-                   "--listen", f"tcp/127.0.0.1:{ports[i + 1]}",
+                   "--listen", f"tcp/127.0.0.1:{a_ports[i]}",
                    "--data-dir", str(out / aid), "--start-cell", "{},{}".format(*starts[i]),
-                   "--epoch", repr(epoch), "--time-scale", repr(args.time_scale),
-                   "--first-step", str(first), "--steps", str(args.steps),
-                   "--scenario", args.scenario, "--truth-seed", str(args.truth_seed),
-                   "--timeout", repr(args.startup + args.steps * step_wall + 60.0), "--json"]  # fmt: skip
+                   "--timeout", repr(args.startup + steps * step_wall + 90.0), "--json"]  # fmt: skip
             for c in conn:
                 cmd += ["--connect", c]
             procs[aid] = _spawn(cmd, logs, aid)
-        agents = [a for a in procs if a != "ground"]
+        monitor = _Monitor(args.mission, g_port)
         from tqdm import tqdm
 
-        bar = tqdm(total=args.steps, desc="mission steps", unit="step", disable=not progress)
-        deadline = epoch + args.steps * step_wall + 90.0
+        bar = tqdm(total=steps, desc="mission steps", unit="step", disable=not progress)
+        deadline = epoch + steps * step_wall + 90.0
         while time.time() < deadline:
-            done = [procs[a][0].poll() is not None for a in agents]
-            s = int(np.clip(np.floor((time.time() - epoch) / step_wall) + 1, 0, args.steps))
-            bar.update(s - bar.n)
+            tau = (time.time() - epoch) * args.time_scale
+            for agent, t1, t2 in cuts:
+                link = proxies[agent]
+                if t1 <= tau < t2 and not link.is_cut:
+                    link.cut()
+                    outages.append({"agent": agent, "cut_s": round(tau, 1)})
+                    _say(progress, f"swarm sim: cut {agent}'s ground link at {tau:.0f} s")
+                elif tau >= t2 and link.is_cut:
+                    link.restore()
+                    for o in outages:
+                        if o["agent"] == agent and "restored_s" not in o:
+                            o["restored_s"] = round(tau, 1)
+                    _say(progress, f"swarm sim: restored {agent}'s ground link at {tau:.0f} s")
+            done = [procs[a][0].poll() is not None for a in ids]
+            s_now = int(np.clip(np.floor(tau / scenario.output_dt_s) + 1, 0, steps))
+            bar.update(s_now - bar.n)
+            bar.set_postfix_str(monitor.line(), refresh=False)
             if all(done):
                 break
-            if procs["ground"][0].poll() is not None:
-                raise SimError(f"the ground station exited early ({procs['ground'][0].returncode})")
+            for role in ("ground", "world"):
+                if procs[role][0].poll() is not None:
+                    raise SimError(f"the {role} exited early ({procs[role][0].returncode})")
             time.sleep(0.1)
-        bar.update(args.steps - bar.n)
+        bar.update(steps - bar.n)
         bar.close()
-        for a in agents:
+        for a in ids:
             if procs[a][0].poll() is None:
                 raise SimError(f"{a} did not finish in time (see {logs / (a + '.log')})")
     finally:
-        g = procs.get("ground")
-        if g is not None and g[0].poll() is None:
-            g[0].send_signal(signal.SIGTERM)
-            try:
-                g[0].wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                g[0].kill()
+        if monitor is not None:
+            monitor.close()
+        _stop_all(procs, ["ground", "world"])
         for p, _ in procs.values():
             if p.poll() is None:
                 p.kill()
                 p.wait()
+        for link in proxies.values():
+            link.close()
     wall = time.time() - t0
     ground = _last_json(procs["ground"][1]) or {}
-    agent_reports = {a: _last_json(procs[a][1]) or {} for a in procs if a != "ground"}
-    expected = sorted(f"{a}-m{s}" for a in agent_reports for s in range(args.steps))
+    world = _last_json(procs["world"][1]) or {}
+    agent_reports = {a: _last_json(procs[a][1]) or {} for a in ids}
+    report = _report(args, scenario, steps, first, ground, world, agent_reports, outages, wall, out)
+    if args.baseline != "none":
+        report["baseline"] = _baseline(args, db_path, steps, first, starts, report["param_truth"])
+    (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    _write_tracks(agent_reports, out)
+    try:
+        _picture(db_path, ground, out, first, steps)
+        _uncertainty_picture(report, out)
+    except SwarmError:
+        pass
+    md = _markdown(report)
+    (out / "report.md").write_text(md)
+    if not args.json:
+        print(md, end="")
+    if not report["exactly_once"]:
+        missing = report["missing"]
+        raise SimError(
+            f"{report['measurements_stored']} of {report['measurements_expected']} measurements "
+            "landed" + (f" (missing {missing[:3]})" if missing else " (duplicates)")
+        )
+    if report["plan_disagreements"]:
+        raise SimError(f"agents disagreed on {report['plan_disagreements']} joint plans")
+    return report
+
+
+def _coverage_pct(
+    world_dir: Path, agent_reports: dict[str, dict[str, Any]], threshold_m: float
+) -> float | None:
+    """% of the truly flooded cells (final step) under any UAV's track (1-cell footprint)."""
+    from swarm.routing.coverage import coverage_of
+
+    try:
+        z = np.load(world_dir / "truth.npz")
+    except OSError:
+        return None
+    depth = z["depth"]
+    hx, hy = float(z["dx"]), float(z["dy"])
+    flooded = depth[-1] > threshold_m
+    if not flooded.any():
+        return None
+    seen = np.zeros_like(flooded)
+    for rep in agent_reports.values():
+        tr = np.asarray(rep.get("track") or [], dtype=np.float64).reshape(-1, 3)
+        if len(tr) < 2:
+            continue
+        pts = np.stack([tr[:, 2] / hy - 0.5, tr[:, 1] / hx - 0.5], axis=1)
+        mask, _ = coverage_of(pts, flooded, 1)
+        seen |= mask
+    return float(100.0 * np.count_nonzero(seen & flooded) / np.count_nonzero(flooded))
+
+
+def _report(
+    args: argparse.Namespace, scenario: Any, steps: int, first: int, ground: dict[str, Any],
+    world: dict[str, Any], agent_reports: dict[str, dict[str, Any]],
+    outages: list[dict[str, Any]], wall: float, out: Path,
+) -> dict[str, Any]:  # fmt: skip
+    from ground_station.service import GroundConfig
+
+    expected = sorted(f"{a}-m{s}" for a in agent_reports for s in range(steps))
     got = ground.get("measurement_ids", [])
-    # joint plans: every agent's plan of a step, for the same team, must agree
     disagreements = 0
     by_step: dict[int, list[tuple[tuple[str, ...], Any]]] = {}
     for rep in agent_reports.values():
@@ -279,111 +471,245 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         for team in {t for t, _ in plans}:
             cells = [json.dumps(c) for t, c in plans if t == team]
             disagreements += len(set(cells)) - 1
-    truth = hidden_parameters(args.truth_seed, len(scenario.priors))
+    k = len(scenario.priors)
+    truth = np.asarray(world.get("param_truth") or hidden_parameters(args.truth_seed, k))
     xi = np.asarray(ground.get("xi") or np.zeros_like(truth))
     history = ground.get("history", [])
     per_step = []
-    for s_i in range(args.steps):
-        # the estimate once every measurement of steps 0..s_i was in
-        need = args.agents * (s_i + 1)
-        h = next((e for e in history if e["n_measurements"] >= need), None)
-        per_step.append(h)
-    report = {
+    for s_i in range(steps):
+        need = len(agent_reports) * (s_i + 1)  # the estimate once steps 0..s_i were all in
+        per_step.append(next((e for e in history if e["n_measurements"] >= need), None))
+    legs = {a: r.get("coverage", {}) for a, r in agent_reports.items()}
+    return {
         "mission": args.mission,
+        "scenario": scenario.name,
+        "agents": len(agent_reports),
+        "steps": steps,
+        "first_step": first,
+        "time_scale": args.time_scale,
+        "wall_s": wall,
+        "param_names": world.get("param_names") or list(scenario.parameter_names),
         "param_truth": truth.tolist(),
         "param_estimate": xi.tolist(),
         "param_lower": ground.get("lower"),
         "param_upper": ground.get("upper"),
+        "per_step": [
+            None
+            if h is None
+            else {
+                "version": h["version"],
+                "n_measurements": h["n_measurements"],
+                "xi": h["xi"],
+                "lower": h["lower"],
+                "upper": h["upper"],
+                "criterion": h["criterion"],
+                "rmse": float(np.sqrt(np.mean((np.asarray(h["xi"]) - truth) ** 2))),
+            }
+            for h in per_step
+        ],
         "criterion_per_step": [h["criterion"] if h else None for h in per_step],
         "rmse_per_step": [
             float(np.sqrt(np.mean((np.asarray(h["xi"]) - truth) ** 2))) if h else None
             for h in per_step
         ],
+        "param_rmse": float(np.sqrt(np.mean((xi - truth) ** 2))),
+        "prior_rmse": float(np.sqrt(np.mean(truth**2))),
+        "coverage_pct": _coverage_pct(
+            out / "world", agent_reports, GroundConfig().flood_threshold_m
+        ),
+        "legs": legs,
+        "uav": {
+            a: {
+                "distance_m": (r.get("vehicle") or {}).get("distance_m"),
+                "battery": (r.get("vehicle") or {}).get("battery"),
+                "flooded_cells_inspected": legs[a].get("flooded_cells"),
+                "straight_flooded_cells": legs[a].get("straight_flooded_cells"),
+                "late_drops": r.get("late_drops"),
+                "link_log": r.get("link_log", []),
+            }
+            for a, r in agent_reports.items()
+        },
         "lost_measurements": len(set(expected) - set(got)),
-        "legs": {a: r.get("coverage", {}) for a, r in agent_reports.items()},
-        "scenario": scenario.name,
-        "agents": args.agents,
-        "steps": args.steps,
-        "time_scale": args.time_scale,
-        "wall_s": wall,
+        "missing": sorted(set(expected) - set(got)),
         "measurements_expected": len(expected),
         "measurements_stored": len(got),
         "exactly_once": got == expected,
         "plan_disagreements": disagreements,
+        "relayed_messages": int(sum(r.get("relayed_sent", 0) for r in agent_reports.values())),
+        "link_outages": outages,
         "estimate_version": ground.get("estimate_version"),
-        "truth_xi": truth.tolist(),
-        "estimate_xi": xi.tolist(),
-        "param_rmse": float(np.sqrt(np.mean((xi - truth) ** 2))),
-        "prior_rmse": float(np.sqrt(np.mean(truth**2))),
-        "ground": {k: v for k, v in ground.items() if k not in ("measurement_ids", "history")},
+        "world": {k2: world.get(k2) for k2 in ("served", "drifters", "param_physical")},
+        "ground": {k2: v for k2, v in ground.items() if k2 not in ("measurement_ids", "history")},
         "estimates": history,
         "agent_reports": {
-            a: {k: v for k, v in r.items() if k != "plans"} for a, r in agent_reports.items()
+            a: {k2: v for k2, v in r.items() if k2 not in ("plans", "track")}
+            for a, r in agent_reports.items()
         },
-        "artifacts": [str(out / n) for n in ("report.json", "report.md", "mission.png")]
-        + [str(logs)],
+        "artifacts": [
+            str(out / n)
+            for n in (
+                "report.json",
+                "report.md",
+                "mission.png",
+                "uncertainty.png",
+                "tracks.geojson",
+                "world/drifters.geojson",
+                "ground/ground.sqlite",
+            )
+        ]
+        + [str(out / "logs")],
     }
-    (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
-    try:
-        _picture(db_path, ground, out, first, args.steps)
-    except SwarmError:
-        pass
-    md = _markdown(report, per_step)
-    (out / "report.md").write_text(md)
-    if not args.json:
-        print(md, end="")
-    if not report["exactly_once"]:
-        missing = sorted(set(expected) - set(got))
-        raise SimError(
-            f"{len(got)} of {len(expected)} measurements landed"
-            + (f" (missing {missing[:3]})" if missing else " (duplicates)")
-        )
-    if disagreements:
-        raise SimError(f"agents disagreed on {disagreements} joint plans")
-    return report
 
 
-def _markdown(r: dict[str, Any], per_step: list[dict[str, Any] | None]) -> str:
+def _baseline(
+    args: argparse.Namespace, db_path: Path, steps: int, first: int,
+    starts: list[tuple[int, int]], truth: list[float],
+) -> dict[str, Any]:  # fmt: skip
+    """The random policy (and the planner) on the same truth and starts, offline."""
+    from swarm.sensing.experiment import SensingConfig, run_experiment
+
+    cfg = SensingConfig(
+        scenario=args.scenario, agents=args.agents, steps=steps, seeds=1,
+        seed_offset=args.truth_seed, truth="model", methods=("planned", args.baseline),
+        database=str(db_path), starts=tuple(starts), first_step=first, workers=1,
+    )  # fmt: skip
+    res = run_experiment(cfg, progress=False)
+    rec = res["records"][0] if "records" in res else None
+    out: dict[str, Any] = {"policy": args.baseline, "offline": True}
+    if rec is not None:
+        for m, r in rec["methods"].items():
+            out[m] = {
+                "criterion_per_step": [row.get("criterion") for row in r["per_step"]],
+                "rmse_per_step": [row.get("param_rmse") for row in r["per_step"]],
+                "xi_hat": r["xi_hat"],
+            }
+    out["xi_true_check"] = rec["xi_true"] if rec is not None else None
+    out["same_truth"] = bool(rec is not None and np.allclose(rec["xi_true"], truth))
+    return out
+
+
+def _write_tracks(agent_reports: dict[str, dict[str, Any]], out: Path) -> None:
+    feats = []
+    for a, r in sorted(agent_reports.items()):
+        tr = r.get("track") or []
+        if len(tr) < 2:
+            continue
+        feats.append({
+            "type": "Feature",
+            "properties": {"agent": a, "times_s": [p[0] for p in tr]},
+            "geometry": {"type": "LineString", "coordinates": [[p[1], p[2]] for p in tr]},
+        })  # fmt: skip
+    (out / "tracks.geojson").write_text(json.dumps({
+        "type": "FeatureCollection", "name": "UAV tracks (local x east, y south, m)",
+        "features": feats,
+    }) + "\n")  # fmt: skip
+
+
+def _uncertainty_picture(report: dict[str, Any], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = np.arange(1, report["steps"] + 1)
+    truth = np.asarray(report["param_truth"])
+    names = report["param_names"]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    ax = axes[0]
+    for i, name in enumerate(names):
+        xs = [s for s, h in zip(steps, report["per_step"], strict=True) if h]
+        if not xs:
+            continue
+        mid = [h["xi"][i] for h in report["per_step"] if h]
+        lo = [h["lower"][i] for h in report["per_step"] if h]
+        hi = [h["upper"][i] for h in report["per_step"] if h]
+        (line,) = ax.plot(xs, mid, "-o", ms=3, label=name)
+        ax.fill_between(xs, lo, hi, color=line.get_color(), alpha=0.15)
+        ax.axhline(truth[i], color=line.get_color(), ls=":", lw=1)
+    ax.set_xlabel("planning step")
+    ax.set_ylabel("parameter, prior SD (dotted: truth)")
+    ax.legend(fontsize=8)
+    ax = axes[1]
+    crit = [c if c is not None else np.nan for c in report["criterion_per_step"]]
+    ax.semilogy(steps, crit, "-o", ms=3, label="mission (paper's norm)")
+    base = report.get("baseline") or {}
+    for m in ("planned", base.get("policy")):
+        if m and m in base:
+            ax.semilogy(np.arange(1, len(base[m]["criterion_per_step"]) + 1),
+                        base[m]["criterion_per_step"], "--", label=f"offline {m}")  # fmt: skip
+    ax.set_xlabel("planning step")
+    ax.set_ylabel("uncertainty criterion")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "uncertainty.png", dpi=110)
+    plt.close(fig)
+
+
+def _markdown(r: dict[str, Any]) -> str:
     def vec(v: list[float]) -> str:
         return "[" + ", ".join(f"{x:+.2f}" for x in v) + "]"
 
-    rows = []
+    def num(x: float | None, fmt: str = ".3g") -> str:
+        return "-" if x is None else format(x, fmt)
+
     truth = np.asarray(r["param_truth"])
-    for i, h in enumerate(per_step):
+    base = r.get("baseline") or {}
+    pol = base.get("policy")
+    rows = []
+    for i, h in enumerate(r["per_step"]):
+        b_plan = (base.get("planned") or {}).get("rmse_per_step") or []
+        b_pol = (base.get(pol) or {}).get("rmse_per_step") or [] if pol else []
+        extra = ""
+        if pol:
+            extra = (f" | {num(b_plan[i] if i < len(b_plan) else None, '.3f')}"
+                     f" | {num(b_pol[i] if i < len(b_pol) else None, '.3f')}")  # fmt: skip
         if h is None:
-            rows.append(f"| {i + 1} | - | - | - | - |")
+            rows.append(f"| {i + 1} | - | - | - | - | -{extra} |")
             continue
         inside = np.all((np.asarray(h["lower"]) <= truth) & (truth <= np.asarray(h["upper"])))
-        crit = "n/a" if h["criterion"] is None else f"{h['criterion']:.3g}"
         rows.append(
             f"| {i + 1} | v{h['version']} ({h['n_measurements']}) | {vec(h['xi'])} "
-            f"| {r['rmse_per_step'][i]:.3f} | {crit} | {'yes' if inside else 'no'} |"
+            f"| {h['rmse']:.3f} | {num(h['criterion'])} | {'yes' if inside else 'no'}{extra} |"
         )
-    table = (
-        "\n| step | estimate (measurements) | parameters (prior SD) | RMSE | paper criterion "
-        "| truth inside the set-membership box |\n|---|---|---|---|---|---|\n"
-        + "\n".join(rows)
-        + "\n"
-    )
+    head = ("| step | estimate (measurements) | parameters (prior SD) | RMSE | paper criterion "
+            "| truth inside the set-membership box |")  # fmt: skip
+    sep = "|---|---|---|---|---|---|"
+    if pol:
+        head += f" offline planner RMSE | offline {pol} RMSE |"
+        sep += "---|---|"
+    uav_lines = []
+    for a, u in sorted(r["uav"].items()):
+        c = r["legs"].get(a) or {}
+        outs = [f"{t:.0f} s {st}" for t, st in u.get("link_log", [])]
+        uav_lines.append(
+            f"- {a}: flew {num((u.get('distance_m') or 0) / 1000, '.2f')} km, battery left "
+            f"{num(u.get('battery'), '.0%')}; {int(c.get('geodesic_legs', 0))} of "
+            f"{int(c.get('legs', 0))} legs along the geodesic, {int(c.get('flooded_cells', 0))} "
+            f"flooded cells inspected (straight legs between the same drops: "
+            f"{int(c.get('straight_flooded_cells', 0))}); ground link: {', '.join(outs) or '-'}\n"
+        )
+    cut = "; ".join(
+        f"{o['agent']} cut at {o['cut_s']:.0f} s, restored at {o.get('restored_s', float('nan')):.0f} s"
+        for o in r["link_outages"]
+    )  # fmt: skip
     return (
         f"# swarm sim: {r['agents']} agents x {r['steps']} steps on {r['scenario']}\n\n"
         f"- mission time {r['steps'] * 90 / 60:.1f} min in {r['wall_s']:.1f} s wall "
-        f"(time scale {r['time_scale']:g})\n"
+        f"(speed-up {r['time_scale']:g})\n"
         f"- measurements stored: {r['measurements_stored']} of {r['measurements_expected']}"
-        f"{' (each exactly once)' if r['exactly_once'] else ''}\n"
+        f"{' (each exactly once)' if r['exactly_once'] else ''}; lost: {r['lost_measurements']}\n"
         f"- joint plans: {'all agents agreed' if not r['plan_disagreements'] else str(r['plan_disagreements']) + ' disagreements'}\n"
-        f"- final estimate v{r['estimate_version']}: parameters (prior SDs) {vec(r['estimate_xi'])}"
-        f", truth {vec(r['truth_xi'])}\n"
+        f"- final estimate v{r['estimate_version']}: {vec(r['param_estimate'])} "
+        f"({', '.join(r['param_names'])}; prior SDs), truth {vec(r['param_truth'])}\n"
         f"- parameter RMSE {r['param_rmse']:.3f} prior SD (the prior mean's: {r['prior_rmse']:.3f})\n"
-        + "".join(
-            f"- {a}: {int(c.get('geodesic_legs', 0))} of {int(c.get('legs', 0))} legs along the "
-            f"geodesic, {int(c.get('flooded_cells', 0))} flooded cells inspected in "
-            f"{c.get('distance_m', 0) / 1000:.2f} km (straight legs: "
-            f"{int(c.get('straight_flooded_cells', 0))} in "
-            f"{c.get('straight_distance_m', 0) / 1000:.2f} km)\n"
-            for a, c in sorted(r["legs"].items())
-            if c
-        )
-        + f"- artifacts: {', '.join(r['artifacts'])}\n"
-        + table
+        f"- flooded area under the UAVs' tracks: {num(r['coverage_pct'], '.1f')} %\n"
+        f"- link outages: {cut or 'none'}; events sent through a peer: {r['relayed_messages']}\n"
+        + "".join(uav_lines)
+        + f"- artifacts: {', '.join(r['artifacts'])}\n\n"
+        + head
+        + "\n"
+        + sep
+        + "\n"
+        + "\n".join(rows)
+        + "\n"
     )

@@ -37,7 +37,7 @@ Usage as a library::
 
 From the command line (SIGUSR1 cuts or restores the link; Ctrl-C stops)::
 
-    python benchmarks/linkemu.py --upstream 127.0.0.1:7450 --listen 127.0.0.1:7451 \
+    python -m swarm.bus.linkemu --upstream 127.0.0.1:7450 --listen 127.0.0.1:7451 \
         --rate-mbit 10 --delay-ms 20
 """
 

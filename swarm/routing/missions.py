@@ -66,6 +66,7 @@ __all__ = [
     "read_qgc_plan",
     "read_wpl",
     "simplify_lonlat",
+    "simplify_xy",
     "write_geojson",
     "write_qgc_plan",
     "write_wpl",
@@ -610,6 +611,29 @@ def simplify_lonlat(
     if n <= 2:
         return np.flatnonzero(kept).astype(np.intp)
     x, y = _local_metric(lo, la)
+    return _douglas_peucker(x, y, tol, kept)
+
+
+def simplify_xy(x: npt.ArrayLike, y: npt.ArrayLike, tolerance_m: float) -> IndexArray:
+    """Douglas-Peucker on a polyline already in metres (a local frame); see :func:`simplify_lonlat`.
+
+    Returns the increasing indices of the kept vertices, with ``0`` and ``n - 1``.
+    """
+    xs = np.asarray(x, dtype=np.float64).ravel()
+    ys = np.asarray(y, dtype=np.float64).ravel()
+    if xs.size == 0 or xs.shape != ys.shape or not np.all(np.isfinite(xs) & np.isfinite(ys)):
+        raise InputError("x, y: need equal, non-empty arrays of finite numbers")
+    tol = _nonneg(tolerance_m, "tolerance_m")
+    kept = np.zeros(xs.size, dtype=np.bool_)
+    kept[0] = kept[-1] = True
+    if xs.size <= 2:
+        return np.flatnonzero(kept).astype(np.intp)
+    return _douglas_peucker(xs, ys, tol, kept)
+
+
+def _douglas_peucker(
+    x: npt.NDArray[np.float64], y: npt.NDArray[np.float64], tol: float, kept: npt.NDArray[np.bool_]
+) -> IndexArray:
     anchors = np.flatnonzero(kept)
     stack = list(zip(anchors[:-1].tolist(), anchors[1:].tolist(), strict=True))
     while stack:

@@ -85,6 +85,7 @@ class SensingConfig:
     horizon: int = 2
     steps: int = 10
     seeds: int = 20
+    seed_offset: int = 0
     truth: str = "model"
     criterion: str = "a_opt"
     members: int = 40
@@ -622,7 +623,7 @@ def run_experiment(
     t1 = time.perf_counter()
     from tqdm import tqdm
 
-    seeds = list(range(cfg.seeds))
+    seeds = list(range(cfg.seed_offset, cfg.seed_offset + cfg.seeds))
     with ThreadPoolExecutor(max_workers=max(1, cfg.workers)) as ex:
         it = ex.map(lambda s: _one_seed(pb, s), seeds)
         records = list(tqdm(it, total=len(seeds), desc="seeds", disable=not progress, unit="seed"))

@@ -8,22 +8,49 @@ import sys
 from pathlib import Path
 
 
-def test_sim_lands_every_measurement_once_and_agents_agree(tmp_path: Path) -> None:
+def test_sim_lands_every_measurement_once_and_relays_a_cut_agent(tmp_path: Path) -> None:
     out = tmp_path / "sim"
     res = subprocess.run(
-        [sys.executable, "-m", "swarm.cli", "sim", "--agents", "2", "--steps", "3",
-         "--time-scale", "90", "--members", "20", "--order", "1", "--startup", "6",
-         "--out", str(out), "--json"],
-        capture_output=True, text=True, timeout=240,
+        [sys.executable, "-m", "swarm.cli", "sim", "--agents", "3", "--steps", "5",
+         "--speedup", "30", "--members", "20", "--order", "1", "--startup", "8",
+         "--cut-link", "uav3@90-270", "--out", str(out), "--json"],
+        capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert res.returncode == 0, res.stderr[-2000:]
     rep = json.loads(res.stdout)
-    assert rep["exactly_once"] and rep["measurements_stored"] == 6
-    assert rep["plan_disagreements"] == 0
+    assert rep["exactly_once"] and rep["measurements_stored"] == 15
+    assert rep["lost_measurements"] == 0 and rep["plan_disagreements"] == 0
     assert rep["estimate_version"] >= 2
     assert rep["ground"]["bad_messages"]["dropped"] == 0
-    for name in ("report.json", "report.md", "mission.png", "logs/ground.log"):
+    # the hidden truth came from the world process, and only its summary names it
+    world = json.loads((out / "world" / "world.json").read_text())
+    assert rep["param_truth"] == world["param_truth"] and world["served"]["reads"] >= 15
+    assert len(rep["criterion_per_step"]) == 5 and len(rep["param_estimate"]) == 4
+    # uav3's ground link went through a peer while cut, and it said so
+    assert [o["agent"] for o in rep["link_outages"]] == ["uav3"]
+    states = [s for _, s in rep["uav"]["uav3"]["link_log"]]
+    assert "relayed" in states or "lost" in states
+    assert rep["relayed_messages"] >= 1
+    assert 0 < rep["coverage_pct"] <= 100
+    tracks = json.loads((out / "tracks.geojson").read_text())
+    assert {f["properties"]["agent"] for f in tracks["features"]} == {"uav1", "uav2", "uav3"}
+    drifters = json.loads((out / "world" / "drifters.geojson").read_text())
+    assert len(drifters["features"]) == 15
+    for name in ("report.json", "report.md", "mission.png", "uncertainty.png",
+                 "ground/ground.sqlite", "logs/ground.log", "logs/world.log"):  # fmt: skip
         assert (out / name).stat().st_size > 0
+
+
+def test_sim_bad_cut_link_is_one_line(tmp_path: Path) -> None:
+    res = subprocess.run(
+        [sys.executable, "-m", "swarm.cli", "sim", "--cut-link", "uav9@10-20",
+         "--out", str(tmp_path / "o")],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert res.returncode == 2
+    assert (
+        res.stderr.startswith("swarm: error: --cut-link uav9") and len(res.stderr.splitlines()) == 1
+    )
 
 
 def test_sim_bad_input_is_one_line(tmp_path: Path) -> None:

@@ -2,17 +2,20 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from agents.agent import Agent, AgentConfig, SimSensor
+from agents.agent import Agent, AgentConfig
+from agents.sensors import LocalWorldSensor
 from ground_station.service import GroundConfig, GroundStation
 from ground_station.store import SQLiteStore
 from swarm.bus.memory import MemoryBus
 from swarm.flood.scenario import load_scenario
 from swarm.pce.build import build_database
+from swarm.world.model import World
 
 MISSION = "m1"
 
@@ -32,7 +35,12 @@ def database(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
-def _mission(tmp: Path, database: Path, clock: Clock, ids: list[str]):
+@pytest.fixture(scope="module")
+def world() -> World:
+    return World("canyon", np.array([0.5, -0.3, 0.2, 1.0]), first_step=10, seed=1)
+
+
+def _mission(tmp: Path, database: Path, clock: Clock, ids: list[str], world: World):
     bus = MemoryBus()
     store = SQLiteStore(tmp / "ground.sqlite", MISSION)
     ground = GroundStation(
@@ -40,7 +48,8 @@ def _mission(tmp: Path, database: Path, clock: Clock, ids: list[str]):
         GroundConfig(estimate_period_s=0.0), clock=clock,
     )  # fmt: skip
     ground.start()
-    sensor = SimSensor("canyon", np.array([0.5, -0.3, 0.2, 1.0]), seed=1)
+    world.drifters.clear()
+    sensor = LocalWorldSensor(world, epoch=clock.t + 1.0, time_scale=90.0)
     starts = {"uav1": (20, 10), "uav2": (25, 30), "uav3": (30, 40)}
     agents = {}
     for a in ids:
@@ -62,10 +71,10 @@ def _advance(clock: Clock, ground: GroundStation, agents: dict[str, Agent], unti
 
 
 def test_agents_plan_the_same_joint_plan_and_everything_lands_once(
-    tmp_path: Path, database: Path
+    tmp_path: Path, database: Path, world: World
 ) -> None:
     clock = Clock()
-    _bus, store, ground, agents = _mission(tmp_path, database, clock, ["uav1", "uav2"])
+    _bus, store, ground, agents = _mission(tmp_path, database, clock, ["uav1", "uav2"], world)
     for a in agents.values():
         assert a.db is not None and a.estimate is not None  # fetched and verified on start
     _advance(clock, ground, agents, clock.t + 6.0)  # steps 0..3 at 1 s each, plus slack
@@ -87,9 +96,11 @@ def test_agents_plan_the_same_joint_plan_and_everything_lands_once(
     assert ground.transport.stats.snapshot()["accepted"] > 0
 
 
-def test_outage_queues_and_delivers_exactly_once(tmp_path: Path, database: Path) -> None:
+def test_outage_queues_and_delivers_exactly_once(
+    tmp_path: Path, database: Path, world: World
+) -> None:
     clock = Clock()
-    bus, store, ground, agents = _mission(tmp_path, database, clock, ["uav1", "uav2"])
+    bus, store, ground, agents = _mission(tmp_path, database, clock, ["uav1", "uav2"], world)
     _advance(clock, ground, agents, clock.t + 1.6)  # step 0 done
     bus.disconnect("uav2")
     _advance(clock, ground, agents, clock.t + 2.0)  # uav2 flies alone, queues its events
@@ -103,21 +114,25 @@ def test_outage_queues_and_delivers_exactly_once(tmp_path: Path, database: Path)
     assert agents["uav2"].outbox.depth() == 0
 
 
-def test_restarted_agent_resumes_from_its_queue(tmp_path: Path, database: Path) -> None:
+def test_restarted_agent_resumes_from_its_queue(
+    tmp_path: Path, database: Path, world: World
+) -> None:
     clock = Clock()
-    bus, store, ground, agents = _mission(tmp_path, database, clock, ["uav1"])
+    bus, store, ground, agents = _mission(tmp_path, database, clock, ["uav1"], world)
     bus.disconnect("uav1")
-    _advance(clock, ground, agents, clock.t + 2.6)  # steps 0, 1 flown while cut off
+    # steps 0 and 1 flown and read while cut off; step 2 is in the air at the crash
+    _advance(clock, ground, agents, clock.t + 3.0)  # to mission time 180 s exactly
+    assert agents["uav1"].leg is not None and agents["uav1"].leg.step == 2
     queued = agents["uav1"].outbox.depth()
     assert queued == 4 and store.counts(MISSION).measurements == 0
     agents["uav1"].close()  # "crash": the process is gone, its files stay
     bus._remove("uav1")
-    again = Agent(
-        bus.transport("uav1", mission=MISSION), agents["uav1"].cfg, agents["uav1"].sensor,
-        clock=clock,
-    )  # fmt: skip
+    # it listens for peers for 2 state periods first: at 4 Hz that is 45 mission s here,
+    # so step 2 (180-270 s) is still flown
+    cfg = dataclasses.replace(agents["uav1"].cfg, state_hz=4.0)
+    again = Agent(bus.transport("uav1", mission=MISSION), cfg, agents["uav1"].sensor, clock=clock)
     again.start()
-    assert again.done_step == 1 and again.outbox.depth() == queued
+    assert again.done_step == 1 and again.outbox.depth() == queued and not again.pending
     _advance(clock, ground, {"uav1": again}, clock.t + 4.0)
     ids = [m.message.measurement_id for m in store.measurements(MISSION)]
     assert sorted(ids) == [f"uav1-m{s}" for s in range(4)]
@@ -125,10 +140,10 @@ def test_restarted_agent_resumes_from_its_queue(tmp_path: Path, database: Path) 
 
 
 def test_clock_skew_is_warned_once(
-    tmp_path: Path, database: Path, caplog: pytest.LogCaptureFixture
+    tmp_path: Path, database: Path, world: World, caplog: pytest.LogCaptureFixture
 ) -> None:
     clock = Clock()
-    _bus, _store, _ground, agents = _mission(tmp_path, database, clock, ["uav1", "uav2"])
+    _bus, _store, _ground, agents = _mission(tmp_path, database, clock, ["uav1", "uav2"], world)
     skewed = Clock(clock.t + 5.0)
     agents["uav2"].clock = skewed  # uav2's clock runs 5 s ahead
     with caplog.at_level("WARNING", logger="agents.agent"):
@@ -142,7 +157,9 @@ def test_clock_skew_is_warned_once(
     assert "clock of uav1" in " ".join(r.getMessage() for r in caplog.records)
 
 
-def test_database_fetch_is_retried_until_it_is_served(tmp_path: Path, database: Path) -> None:
+def test_database_fetch_is_retried_until_it_is_served(
+    tmp_path: Path, database: Path, world: World
+) -> None:
     from swarm.bus.keys import database_key
     from swarm.bus.node import SequenceCounter, database_chunks, serve_database
 
@@ -152,7 +169,7 @@ def test_database_fetch_is_retried_until_it_is_served(tmp_path: Path, database: 
     announce, chunks = database_chunks(
         database.read_bytes(), src="ground", mission=MISSION, version=1, seq=SequenceCounter()
     )
-    sensor = SimSensor("canyon", np.zeros(4), seed=1)
+    sensor = LocalWorldSensor(world, epoch=clock.t + 100.0, time_scale=1.0)
     cfg = AgentConfig(
         agent_id="uav1", start_cell=(20, 10), data_dir=tmp_path / "a", epoch=clock.t + 100.0
     )
