@@ -639,7 +639,7 @@ class Agent:
         self.done_step = leg.step
         self.leg = None
         self._save_progress()
-        log.info("agent %s: step %d, dropped %s at %s", self.id, drop.step, drop.drifter_id, cell)
+        log.info("agent %s: step %d, dropped %s at %s", self.id, leg.step, drop.drifter_id, cell)
 
     def _send_event(self, kind: str, msg: Message, mid: str, now: float) -> None:
         self.outbox.put(mid, kind, encode(msg), at=now)  # durable before it is sent

@@ -149,10 +149,10 @@ class Proc:
         self.wait_for(lambda: step in self.steps_flown(), f"step {step}")
 
     def steps_flown(self) -> list[int]:
-        """Steps this process logged as flown, in order."""
+        """Steps this process logged as flown (its drifter dropped), in order."""
         out = []
         for line in self.log_text().splitlines():
-            if ": step " in line and "agents.agent" in line:
+            if ": step " in line and "agents.agent" in line and ", dropped " in line:
                 out.append(int(line.split(": step ", 1)[1].split(",", 1)[0]))
         return out
 
@@ -207,6 +207,7 @@ class Mission:
         self.epoch = 0.0
         self.procs: list[Proc] = []
         self._spawn = spawn  # host -> spawn function (namespaces); None: loopback
+        self._world_at: tuple[str, str | None] | None = None  # (ground endpoint, host)
 
     def _start(self, name: str, argv: list[str], host: str | None) -> Proc:
         spawn = None if host is None else (lambda *a, **k: self._spawn(host, *a, **k))
@@ -219,10 +220,20 @@ class Mission:
                 "--database", str(self.database), "--estimate-period", "0.2", "--json"]  # fmt: skip
         for ep in listen:
             argv += ["--listen", ep]
+        if self._world_at is None:
+            self._world_at = (listen[0], host)
         return self._start(name, argv, host)
 
     def set_epoch(self) -> float:
+        """Fix mission time 0 and start the world (drifters, reads) behind the first ground."""
         self.epoch = time.time() + STARTUP_S
+        if self._world_at is not None:
+            ground_ep, host = self._world_at
+            argv = [*PY, "world", "--mission", MISSION, "--connect", ground_ep,
+                    "--first-step", str(self.first_step), "--steps", str(self.steps),
+                    "--epoch", repr(self.epoch), "--time-scale", repr(TIME_SCALE),
+                    "--out", str(self.tmp / "world")]  # fmt: skip
+            self._start("world", argv, host)
         return self.epoch
 
     def step_start(self, step: float) -> float:
@@ -643,11 +654,9 @@ def test_killed_agent_resumes_and_every_measurement_lands_once(agent_crash: dict
     print(
         f"uav2 flew {before}, was killed, then flew {after}; unacknowledged at the kill: {pending}"
     )
-    # the kill came with step k's events unacknowledged in the outbox
-    assert {(kind, i) for kind, i, _ in pending} >= {
-        ("drop", f"uav2-d{k}"),
-        ("measurement", f"uav2-m{k}"),
-    }, pending
+    # the kill came with step k's drop unacknowledged in the outbox (its drifter is read at
+    # the step's end, from the progress file of the restarted agent)
+    assert ("drop", f"uav2-d{k}") in {(kind, i) for kind, i, _ in pending}, pending
     assert before == list(range(k + 1))
     # resumed from the progress file: no step flown twice, on to the last step; the steps
     # skipped are those it was down for (a restart takes 1 to 3 s on 2 cores)
