@@ -123,8 +123,8 @@ class GroundStation:
         self.sur = VelocitySurrogate(self.db)
         self._seq = SequenceCounter()
         self._lock = threading.Lock()
-        self._obs: dict[str, tuple[int, tuple[int, int], tuple[float, float], tuple[float, float]]]
-        self._obs = {}
+        #: measurement id: (step, cell, velocity, error bound, (row, col) position)
+        self._obs: dict[str, tuple[Any, ...]] = {}
         self._dirty = False
         self._last_estimate = -np.inf
         self.version = 0
@@ -188,7 +188,14 @@ class GroundStation:
         r, c = msg.cell
         if not (0 <= msg.step < t and 0 <= r < ny and 0 <= c < nx):
             return False
-        self._obs[msg.measurement_id] = (msg.step, msg.cell, msg.velocity, msg.error_bound)
+        # where in the cell the drifter was: the estimator reads the model there (bilinear)
+        pos = (
+            msg.y_m / abs(self.db.grid.dy_m) - 0.5,
+            msg.x_m / abs(self.db.grid.dx_m) - 0.5,
+        )
+        if not (abs(pos[0] - r) <= 1.0 and abs(pos[1] - c) <= 1.0):
+            pos = (float(r), float(c))  # a position that disagrees with its cell: the cell
+        self._obs[msg.measurement_id] = (msg.step, msg.cell, msg.velocity, msg.error_bound, pos)
         return True
 
     def _on_message(self, key: str, msg: Message) -> None:
@@ -245,6 +252,7 @@ class GroundStation:
             [i[1] for i in items],
             [i[2] for i in items],
             np.array([i[3] for i in items]),
+            pos=[i[4] for i in items],
         )
 
     def compute_estimate(self) -> dict[str, Any]:

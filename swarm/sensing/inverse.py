@@ -37,6 +37,7 @@ from swarm.sensing.model import VelocitySurrogate
 __all__ = [
     "ModelFn",
     "Observations",
+    "bilinear_stencil",
     "flood_model_at",
     "linearised",
     "map_estimate",
@@ -59,16 +60,27 @@ class Observations:
         Measured (vx, vy), m/s (vx east, vy south, like the flood model).
     bound : ndarray (m, 2)
         Error bound of each component, m/s, > 0.
+    pos : ndarray (m, 2) float or None
+        Where in the grid each drifter was, in (row, col) cell-centre
+        coordinates (cell (r, c)'s centre is (r, c)): the model is then read
+        bilinearly between the four nearest cell centres, as a drifter samples
+        the flow at its position, not at its cell's centre. None: at ``cells``.
     """
 
     steps: NDArray[np.int64]
     cells: NDArray[np.int64]
     y: NDArray[np.float64]
     bound: NDArray[np.float64]
+    pos: NDArray[np.float64] | None = None
 
     @classmethod
     def build(
-        cls, steps: ArrayLike, cells: ArrayLike, y: ArrayLike, bound: ArrayLike
+        cls,
+        steps: ArrayLike,
+        cells: ArrayLike,
+        y: ArrayLike,
+        bound: ArrayLike,
+        pos: ArrayLike | None = None,
     ) -> Observations:
         """Validated observations; ``bound`` may be one value or (m,) or (m, 2)."""
         st = np.asarray(steps, dtype=np.int64).reshape(-1)
@@ -81,7 +93,12 @@ class Observations:
             raise InputError("observations contain NaN or inf")
         if (b <= 0).any():
             raise InputError("measurement error bounds must be > 0")
-        return cls(steps=st, cells=c, y=yy, bound=b)
+        p = None
+        if pos is not None:
+            p = np.asarray(pos, dtype=np.float64).reshape(m, 2) if m else np.zeros((0, 2))
+            if not np.isfinite(p).all():
+                raise InputError("observation positions contain NaN or inf")
+        return cls(steps=st, cells=c, y=yy, bound=b, pos=p)
 
     @property
     def m(self) -> int:
@@ -112,14 +129,50 @@ def linearised(
     a = np.zeros((obs.m, 2, k))
     r = np.zeros((obs.m, 2))
     sm = np.zeros((obs.m, 2))
+    _, ny, nx = sur.shape
     for t in np.unique(obs.steps):
         idx = np.nonzero(obs.steps == t)[0]
-        v, jac = sur.at(x, int(t), obs.cells[idx])
+        if obs.pos is None:
+            v, jac = sur.at(x, int(t), obs.cells[idx])
+            sig = sur.model_sigma(int(t), obs.cells[idx]) if model_error_scale > 0 else None
+        else:
+            corners, w = bilinear_stencil(obs.pos[idx], ny, nx)
+            n = idx.shape[0]
+            v4, j4 = sur.at(x, int(t), corners.reshape(-1, 2))
+            v = np.einsum("nq,nqd->nd", w, v4.reshape(n, 4, 2))
+            jac = np.einsum("nq,nqdk->ndk", w, j4.reshape(n, 4, 2, k))
+            sig = None
+            if model_error_scale > 0:
+                s4 = sur.model_sigma(int(t), corners.reshape(-1, 2)).reshape(n, 4)
+                sig = (w * s4).sum(axis=1)
         a[idx] = jac
         r[idx] = obs.y[idx] - (v - jac @ x)
-        if model_error_scale > 0:
-            sm[idx] = model_error_scale * sur.model_sigma(int(t), obs.cells[idx])[:, None]
+        if sig is not None:
+            sm[idx] = model_error_scale * sig[:, None]
     return a.reshape(-1, k), r.reshape(-1), sm.reshape(-1)
+
+
+def bilinear_stencil(
+    pos: ArrayLike, ny: int, nx: int
+) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """The four cells (n, 4, 2) around each (row, col) position and their weights (n, 4).
+
+    Positions are in cell-centre coordinates and clamped to the grid's centres,
+    the weights sum to 1; a position on a centre gives that cell weight 1.
+    """
+    p = np.atleast_2d(np.asarray(pos, dtype=np.float64))
+    fr = np.clip(p[:, 0], 0.0, ny - 1.0)
+    fc = np.clip(p[:, 1], 0.0, nx - 1.0)
+    r0 = np.minimum(np.floor(fr).astype(np.int64), max(ny - 2, 0))
+    c0 = np.minimum(np.floor(fc).astype(np.int64), max(nx - 2, 0))
+    r1 = np.minimum(r0 + 1, ny - 1)
+    c1 = np.minimum(c0 + 1, nx - 1)
+    u, v = fr - r0, fc - c0
+    corners = np.stack(
+        [np.column_stack(rc) for rc in ((r0, c0), (r0, c1), (r1, c0), (r1, c1))], axis=1
+    )
+    w = np.column_stack([(1 - u) * (1 - v), (1 - u) * v, u * (1 - v), u * v])
+    return corners, w
 
 
 def map_estimate(
@@ -276,7 +329,13 @@ def flood_model_at(scenario: Any, obs: Observations) -> ModelFn:
 
     def model(xi: NDArray[np.float64]) -> NDArray[np.float64]:
         res = run_member(scenario, mean + std * xi)
-        r, c = obs.cells[:, 0], obs.cells[:, 1]
-        return np.column_stack([res["vx"][obs.steps, r, c], res["vy"][obs.steps, r, c]])
+        if obs.pos is None:
+            r, c = obs.cells[:, 0], obs.cells[:, 1]
+            return np.column_stack([res["vx"][obs.steps, r, c], res["vy"][obs.steps, r, c]])
+        _, ny, nx = res["vx"].shape
+        corners, w = bilinear_stencil(obs.pos, ny, nx)
+        st = obs.steps[:, None]
+        r, c = corners[..., 0], corners[..., 1]
+        return np.column_stack([(w * res[f][st, r, c]).sum(axis=1) for f in ("vx", "vy")])
 
     return model
