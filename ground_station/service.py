@@ -188,13 +188,19 @@ class GroundStation:
         r, c = msg.cell
         if not (0 <= msg.step < t and 0 <= r < ny and 0 <= c < nx):
             return False
-        # where in the cell the drifter was: the estimator reads the model there (bilinear)
         pos = (
             msg.y_m / abs(self.db.grid.dy_m) - 0.5,
             msg.x_m / abs(self.db.grid.dx_m) - 0.5,
         )
-        if not (abs(pos[0] - r) <= 1.0 and abs(pos[1] - c) <= 1.0):
+        inside = (
+            float(np.clip(pos[0], -0.5, ny - 0.5)),
+            float(np.clip(pos[1], -0.5, nx - 0.5)),
+        )
+        if not (abs(inside[0] - r) <= 1.0 and abs(inside[1] - c) <= 1.0):
             pos = (float(r), float(c))  # a position that disagrees with its cell: the cell
+        elif inside != pos:
+            return False  # the drifter floated off the map: the model says nothing there
+        # else the estimator reads the model where the drifter was (bilinear), not at the centre
         self._obs[msg.measurement_id] = (msg.step, msg.cell, msg.velocity, msg.error_bound, pos)
         return True
 
@@ -211,8 +217,8 @@ class GroundStation:
                     else:
                         self.rejected += 1
                         log.warning(
-                            "ground: measurement %s at step %d cell %s is outside the database;"
-                            " stored, not used",
+                            "ground: measurement %s at step %d cell %s is outside the database"
+                            " (its step, or off the map); stored, not used",
                             msg.measurement_id,
                             msg.step,
                             msg.cell,

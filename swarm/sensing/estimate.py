@@ -28,7 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from swarm.errors import InputError
 
-__all__ = ["Estimate", "MembershipBounds", "least_squares", "set_membership"]
+__all__ = ["INCONSISTENT_MARGIN", "Estimate", "MembershipBounds", "least_squares", "set_membership"]
 
 _COND_MAX = 1e10
 
@@ -66,8 +66,10 @@ class MembershipBounds:
     """Set-membership interval of each parameter (normalised units).
 
     ``inflation`` is 1 when the measurements fit their bounds, otherwise the
-    factor the bounds had to be widened by (flagged: an outlier or too
-    optimistic error bounds).
+    factor the bounds were widened by (flagged: an outlier or too optimistic
+    error bounds): :data:`INCONSISTENT_MARGIN` times the least factor that
+    makes the set non-empty, since at that least factor the set is a single
+    point, whose "interval" would claim a certainty the data do not have.
     """
 
     lower: NDArray[np.float64]
@@ -115,6 +117,10 @@ def least_squares(
     )
 
 
+#: Inconsistent bounds are widened to this multiple of the least consistent inflation.
+INCONSISTENT_MARGIN = 1.25
+
+
 def set_membership(
     a: ArrayLike, y: ArrayLike, delta: ArrayLike, *, box: float = 4.0
 ) -> MembershipBounds:
@@ -135,7 +141,7 @@ def set_membership(
     if res.status != 0:
         raise InputError(f"set-membership feasibility LP failed: {res.message}")
     t_min = float(res.x[-1])
-    inflation = max(1.0, t_min * (1.0 + 1e-9))
+    inflation = 1.0 if t_min <= 1.0 else t_min * INCONSISTENT_MARGIN
     d = d * inflation
     a_ub = np.vstack([rows, -rows])
     b_ub = np.concatenate([obs + d, d - obs])

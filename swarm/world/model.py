@@ -12,7 +12,8 @@ Time
 Drifters
     A drifter dropped at ``(x, y)`` at mission time ``tau0`` moves with the
     true depth-averaged velocity (classical RK4, ``dt_s`` steps), stays put on
-    dry ground and at the map's edge. Its GPS fixes have errors uniform in
+    dry ground, and floats off the map where the water leaves it (beyond the
+    edge the flow is the edge cells', held constant). Its GPS fixes have errors uniform in
     ``[-gps_error_m, gps_error_m]`` per axis, fixed per (drifter, time) so a
     read repeated after an outage gives the same answer; the velocity over a
     read window of ``w`` seconds is the difference of its two end fixes over
@@ -183,7 +184,6 @@ class World:
         return d
 
     def _advance(self, d: Drifter, until_s: float) -> None:
-        xmax, ymax = self.nx * self.dx, self.ny * self.dy
         t, x, y = d.track[-1]
         while t < until_s - 1e-9:
             h = min(self.dt_s, until_s - t)
@@ -191,8 +191,8 @@ class World:
             k2 = self.velocity(t + h / 2, x + h / 2 * k1[0], y + h / 2 * k1[1])
             k3 = self.velocity(t + h / 2, x + h / 2 * k2[0], y + h / 2 * k2[1])
             k4 = self.velocity(t + h, x + h * k3[0], y + h * k3[1])
-            x = float(np.clip(x + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0]), 0.0, xmax))
-            y = float(np.clip(y + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]), 0.0, ymax))
+            x = float(x + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0]))
+            y = float(y + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]))
             t += h
             d.track.append((t, x, y))
 

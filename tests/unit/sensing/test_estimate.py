@@ -65,7 +65,8 @@ def test_set_membership_inflates_inconsistent_bounds() -> None:
     y[0] += 5.0  # an outlier far outside the 0.01 bound
     b = set_membership(a, y, 0.01)
     assert b.inflation > 10.0
-    assert (b.lower <= b.upper).all()
+    # widened past the least consistent factor: an interval, not a single point
+    assert (b.width > 1e-3).all()
 
 
 def test_criteria_on_hand_computed_designs() -> None:

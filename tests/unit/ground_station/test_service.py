@@ -1,0 +1,67 @@
+"""The ground service's ingest: where a measurement was decides how the model is read."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ground_station.service import GroundConfig, GroundStation
+from ground_station.store import SQLiteStore
+from swarm.bus.keys import measurement_key
+from swarm.bus.memory import MemoryBus
+from swarm.flood.scenario import load_scenario
+from swarm.messages import Measurement
+from swarm.pce.build import build_database
+
+MISSION = "m1"
+
+
+@pytest.fixture(scope="module")
+def database(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("db") / "canyon.h5"
+    build_database(load_scenario("canyon"), path, members=12, holdout=3, order=1, progress=False)
+    return path
+
+
+def _measurement(i: int, cell: tuple[int, int], x_m: float, y_m: float) -> Measurement:
+    return Measurement(
+        src="uav1", seq=i + 1, time=1000.0, mission=MISSION, measurement_id=f"uav1-m{i}",
+        drop_id=f"uav1-d{i}", drifter_id=f"uav1-s{i}", agent="uav1", step=12, cell=cell,
+        x_m=x_m, y_m=y_m, velocity=(0.1, -0.2), error_bound=(0.05, 0.05), measured_at=1000.0,
+    )  # fmt: skip
+
+
+def test_positions_are_used_and_a_drifter_off_the_map_is_stored_not_used(
+    tmp_path: Path, database: Path
+) -> None:
+    bus = MemoryBus()
+    store = SQLiteStore(tmp_path / "ground.sqlite", MISSION)
+    ground = GroundStation(
+        bus.transport("ground", mission=MISSION, role="ground"), store, database,
+        GroundConfig(estimate_period_s=0.0, refine_on_model=False), clock=lambda: 1000.0,
+    )  # fmt: skip
+    ground.start()
+    dx, dy = abs(ground.db.grid.dx_m), abs(ground.db.grid.dy_m)
+    ny, nx = ground.db.grid.ny, ground.db.grid.nx
+    uav = bus.transport("uav1", mission=MISSION)
+    key = measurement_key(MISSION, "uav1")
+    sent = [
+        _measurement(0, (10, 20), 20.75 * dx, 10.25 * dy),  # in cell (10, 20), off its centre
+        _measurement(1, (10, nx - 1), (nx + 0.4) * dx, 10.5 * dy),  # floated off the east edge
+        _measurement(2, (5, 5), 0.0, 0.0),  # a position that disagrees with its cell
+    ]
+    for m in sent:
+        uav.publish_reliable(key, m)
+    assert sorted(r.message.measurement_id for r in store.measurements(MISSION)) == [
+        m.measurement_id for m in sent
+    ]
+    assert ground.rejected == 1
+    obs = ground.observations()
+    assert obs.m == 2 and obs.pos is not None
+    by_cell = {tuple(c): p for c, p in zip(obs.cells.tolist(), obs.pos, strict=True)}
+    assert np.allclose(by_cell[(10, 20)], [9.75, 20.25])  # cell-centre coordinates
+    assert np.allclose(by_cell[(5, 5)], [5.0, 5.0])
+    assert ny > 10
+    ground.close()
