@@ -680,7 +680,9 @@ def _markdown(r: dict[str, Any]) -> str:
     uav_lines = []
     for a, u in sorted(r["uav"].items()):
         c = r["legs"].get(a) or {}
-        outs = [f"{t:.0f} s {st}" for t, st in u.get("link_log", [])]
+        log_ = u.get("link_log", [])
+        outs = [f"{st} from launch" if i == 0 else f"{st} at {t:.0f} s" for i, (t, st) in
+                enumerate(log_)]  # fmt: skip
         uav_lines.append(
             f"- {a}: flew {num((u.get('distance_m') or 0) / 1000, '.2f')} km, battery left "
             f"{num(u.get('battery'), '.0%')}; {int(c.get('geodesic_legs', 0))} of "
