@@ -20,14 +20,19 @@ from typing import TYPE_CHECKING, Protocol
 
 from swarm.bus.keys import drifter_key
 from swarm.bus.node import BusError, Transport
+from swarm.errors import SwarmError
 from swarm.messages import DrifterFix, DropEvent
 
 if TYPE_CHECKING:
     from swarm.world.model import World
 
-__all__ = ["DrifterReading", "LocalWorldSensor", "Sensor", "WorldSensor"]
+__all__ = ["DrifterReading", "LocalWorldSensor", "ReadRefused", "Sensor", "WorldSensor"]
 
 log = logging.getLogger(__name__)
+
+
+class ReadRefused(SwarmError):
+    """The world (or the drifter) answered that this read can never succeed."""
 
 
 @dataclass(frozen=True)
@@ -65,10 +70,17 @@ class WorldSensor:
         self.failures = 0
 
     def read(self, drop: DropEvent, t1_s: float) -> DrifterReading | None:
-        """Ask the world; None (logged) when it does not answer in time."""
+        """Ask the world; None (logged) when it does not answer in time.
+
+        Raises
+        ------
+        ReadRefused
+            The world refused the read (its error reply names why).
+        """
         key = drifter_key(self.t.mission, drop.drifter_id, max(0, round(t1_s * 1000)))
+        errors: list[str] = []
         try:
-            replies = self.t.query(key, timeout=self.timeout_s, request=drop)
+            replies = self.t.query(key, timeout=self.timeout_s, request=drop, errors=errors)
         except BusError as exc:
             self.failures += 1
             log.warning("read of drifter %s failed: %s", drop.drifter_id, exc)
@@ -76,6 +88,9 @@ class WorldSensor:
         for _, msg in replies:
             if isinstance(msg, DrifterFix) and msg.drifter_id == drop.drifter_id:
                 return DrifterReading(msg.x_m, msg.y_m, msg.velocity, msg.error_bound)
+        refused = [e for e in errors if e.startswith("WorldError")]
+        if refused:
+            raise ReadRefused(f"drifter {drop.drifter_id}: {refused[0]}")
         self.failures += 1
         log.info("drifter %s: no answer from the world yet", drop.drifter_id)
         return None

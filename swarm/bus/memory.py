@@ -49,6 +49,7 @@ from swarm.bus.node import (
     decode_on,
     request_payload,
 )
+from swarm.errors import SwarmError
 from swarm.messages import MAX_PAYLOAD_BYTES, DecodeStats, Message, decode
 
 __all__ = ["MemoryBus", "MemoryTransport"]
@@ -356,7 +357,12 @@ class MemoryTransport:
         return q
 
     def query(
-        self, selector: str, *, timeout: float = 10.0, request: Message | None = None
+        self,
+        selector: str,
+        *,
+        timeout: float = 10.0,
+        request: Message | None = None,
+        errors: list[str] | None = None,
     ) -> list[tuple[str, Message]]:
         """Ask every reachable queryable on ``selector``; the valid replies ``(key, msg)``.
 
@@ -381,10 +387,15 @@ class MemoryTransport:
                         (reply_key, check_outgoing(reply_key, reply, max_bytes=self._bus.max_bytes))
                     )
                     q.node._counters.add("published")
-            except Exception:
+            except Exception as e:
                 q.node._counters.add("query_errors")
                 self._counters.add("query_errors")
-                log.exception("queryable %s of %s failed on %s", q.ke, q.node.node_id, ke)
+                if isinstance(e, SwarmError):
+                    log.warning("queryable %s of %s refused %s: %s", q.ke, q.node.node_id, ke, e)
+                else:
+                    log.exception("queryable %s of %s failed on %s", q.ke, q.node.node_id, ke)
+                if errors is not None:
+                    errors.append(f"{type(e).__name__}: {e}")
             for reply_key, payload in replies:
                 got = decode_on(reply_key, payload, self._stats, max_bytes=self._bus.max_bytes)
                 if got is not None:

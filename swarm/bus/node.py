@@ -187,9 +187,17 @@ class Transport(Protocol):
         """Answer queries on ``key`` (wildcards allowed) with ``handler(key_expr, request)``."""
 
     def query(
-        self, selector: str, *, timeout: float = 10.0, request: Message | None = None
+        self,
+        selector: str,
+        *,
+        timeout: float = 10.0,
+        request: Message | None = None,
+        errors: list[str] | None = None,
     ) -> list[tuple[str, Message]]:
-        """Ask the queryables on ``selector`` (with ``request`` attached); the valid replies."""
+        """Ask the queryables on ``selector`` (with ``request`` attached); the valid replies.
+
+        The text of each error reply is appended to ``errors`` when given.
+        """
 
     def link_state(self, peer: str) -> LinkState:
         """``"direct"``, ``"relayed"`` or ``"lost"``: how node ``peer`` is reached."""
@@ -1157,6 +1165,13 @@ class BusNode:
                         reply_key, payload, congestion_control=zenoh.CongestionControl.BLOCK
                     )
                     self._counters.add("published")
+            except SwarmError as e:  # a typed refusal (bad request): one line, no traceback
+                self._counters.add("query_errors")
+                log.warning("queryable %s refused query %s: %s", key, asked, e)
+                try:
+                    query.reply_err(f"{type(e).__name__}: {e}".encode())
+                except zenoh.ZError:
+                    pass
             except Exception as e:
                 self._counters.add("query_errors")
                 log.exception("queryable %s failed on query %s", key, asked)
@@ -1180,14 +1195,20 @@ class BusNode:
             return self._register(_Handle(f"queryable {key}", [queryable.undeclare, inbox.close]))
 
     def query(
-        self, selector: str, *, timeout: float = 10.0, request: Message | None = None
+        self,
+        selector: str,
+        *,
+        timeout: float = 10.0,
+        request: Message | None = None,
+        errors: list[str] | None = None,
     ) -> list[tuple[str, Message]]:
         """Ask every queryable on ``selector``; the valid replies ``(key, msg)``.
 
         ``request`` (checked against the size limit) travels with the query
         to the queryables' handlers. Blocks until every queryable has answered or ``timeout`` (s) ran out.
         Bad replies are counted in :attr:`stats` and left out; error replies
-        are logged and counted as ``query_errors``. Replies are not
+        are logged, counted as ``query_errors`` and their texts appended to
+        ``errors`` when given. Replies are not
         de-duplicated (two queryables may both answer).
 
         Raises
@@ -1222,6 +1243,8 @@ class BusNode:
                 err = reply.err
                 text = err.payload.to_string() if err is not None else "?"
                 log.warning("query %s: error reply: %s", selector, text)
+                if errors is not None:
+                    errors.append(text)
                 continue
             key = str(sample.key_expr)
             msg = decode_on(key, sample.payload.to_bytes(), self._stats, max_bytes=self._max_bytes)

@@ -243,7 +243,7 @@ class World:
             raise InputError(f"window_s: {window_s} is not > 0")
         d = self._drifter(drifter_id)
         t0 = t1_s - window_s
-        if t0 < d.dropped_at_s - 1e-9:
+        if t0 < d.dropped_at_s - 1e-3:  # reads are keyed by the millisecond
             raise WorldError(
                 f"drifter {drifter_id}: read window [{t0:.1f}, {t1_s:.1f}] s starts before "
                 f"its drop at {d.dropped_at_s:.1f} s"

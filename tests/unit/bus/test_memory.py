@@ -38,6 +38,7 @@ from swarm.bus.node import (
     fetch_database,
     serve_database,
 )
+from swarm.errors import InputError
 from swarm.messages import (
     Ack,
     AgentState,
@@ -391,6 +392,22 @@ def test_failing_queryable_is_counted(
         assert uav.query(chunks_selector(M, SHA)) == []
     assert ground.counters["query_errors"] == 1
     assert "disk gone" in caplog.text
+
+
+def test_a_refusal_reaches_the_querier_in_one_line(
+    pair: tuple[MemoryTransport, MemoryTransport], caplog: pytest.LogCaptureFixture
+) -> None:
+    ground, uav = pair
+
+    def refuse(asked: str, request: Message | None) -> list[tuple[str, Message]]:
+        raise InputError("window starts before the drop")
+
+    ground.declare_queryable(f"swarm/{M}/ground/pce/**", refuse)
+    errors: list[str] = []
+    with caplog.at_level(logging.WARNING):
+        assert uav.query(chunks_selector(M, SHA), errors=errors) == []
+    assert errors == ["InputError: window starts before the drop"]
+    assert "Traceback" not in caplog.text and "refused" in caplog.text
 
 
 @pytest.mark.parametrize("chunk_size", [0, 5 << 20])
