@@ -49,6 +49,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import math
 import os
 import threading
 import time
@@ -159,6 +160,7 @@ class Agent:
         sensor: Sensor,
         *,
         vehicle: Vehicle | None = None,
+        vehicle_factory: Callable[[CoefficientDatabase], Vehicle] | None = None,
         clock: Callable[[], float] = time.time,
     ) -> None:
         cfg.check()
@@ -184,6 +186,8 @@ class Agent:
         self.cell: tuple[int, int] = (int(cfg.start_cell[0]), int(cfg.start_cell[1]))
         self.done_step = -1
         self.vehicle = vehicle
+        #: builds the vehicle once the database (its map frame) is known; None: the sim
+        self._vehicle_factory = vehicle_factory
         self._vehicle_started = False
         self.vehicle_status: VehicleStatus | None = None
         self.leg: _Leg | None = None
@@ -544,6 +548,8 @@ class Agent:
 
     # ------------------------------------------------------------------ the vehicle
     def _ensure_vehicle(self) -> Vehicle:
+        if self.vehicle is None and self._vehicle_factory is not None and self.db is not None:
+            self.vehicle = self._vehicle_factory(self.db)
         if self.vehicle is None:
             from agents.vehicles.sim import SimVehicle
 
@@ -633,8 +639,10 @@ class Agent:
         self.cell = cell
         with self._lock:
             self.drops.setdefault(self.id, {})[leg.t] = cell
-        # the read window ends with the step, or later when the drop came late
-        t1 = max((leg.step + 1) * self.cfg.step_s, self.mission_time(now) + self.cfg.read_window_s)
+        # the read window ends with the step, or later when the drop came late; reads are
+        # keyed by the millisecond, so a late end is rounded up to one past the drop's window
+        late = math.ceil((self.mission_time(now) + self.cfg.read_window_s) * 1000.0 + 1.0) / 1000.0
+        t1 = max((leg.step + 1) * self.cfg.step_s, late)
         self.pending.append((leg.step, drop, t1))
         self.done_step = leg.step
         self.leg = None

@@ -4,11 +4,17 @@ Opens the bus (an in-process Zenoh router) and runs
 :class:`~agents.agent.Agent` until the mission is flown and every event is
 acknowledged, or SIGINT / SIGTERM.
 
-Mission time comes from ``--epoch`` / ``--time-scale`` / ``--first-step`` /
-``--steps``, or, without ``--epoch``, from the mission clock on the bus
-(``swarm/<m>/clock``, served by ``swarm world`` in simulation). Drifters are
-read from the simulated world (:class:`~agents.sensors.WorldSensor`); the
-vehicle is the simulated point mass.
+Settings come from a TOML file (``--config``, :mod:`agents.config`), then
+the flags. Mission time comes from ``epoch`` / ``time_scale`` /
+``first_step`` / ``steps``, or, without an epoch, from the mission clock on
+the bus (``swarm/<m>/clock``, served by ``swarm world`` in simulation).
+Drifters are read from the simulated world
+(:class:`~agents.sensors.WorldSensor`); the vehicle is the simulated point
+mass or an autopilot over MAVLink (``--mavlink URL``).
+
+``--check`` runs nothing: it checks the settings, the data folder, the
+bus (the ground reached within ``--check-timeout``), the mission clock and
+the autopilot link, prints one line per check and exits 1 if any failed.
 """
 
 from __future__ import annotations
@@ -18,43 +24,140 @@ import logging
 import signal
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from swarm.errors import InputError
+from swarm.errors import InputError, SwarmError
 
-__all__ = ["add_arguments", "run"]
+if TYPE_CHECKING:
+    from agents.config import AgentFile
+    from swarm.bus.config import BusConfig
+
+__all__ = ["add_arguments", "bus_config", "check", "run", "settings"]
 
 log = logging.getLogger(__name__)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """Flags of ``swarm agent``."""
-    p.add_argument("--id", required=True, help="agent id, e.g. uav1")
-    p.add_argument("--mission", default="demo", help="mission id")
+    """Flags of ``swarm agent`` (each overrides the same setting of ``--config``)."""
+    p.add_argument("--config", default=None, help="settings file (TOML, see docs/agent.toml)")
+    p.add_argument("--id", default=None, help="agent id, e.g. uav1")
+    p.add_argument("--mission", default=None, help="mission id (default: demo)")
     p.add_argument(
         "--listen", action="append", default=None, help="endpoint, e.g. tcp/0.0.0.0:7448"
     )
     p.add_argument("--connect", action="append", default=None, help="endpoint of a peer")
-    p.add_argument("--config", default=None, help="bus settings file (JSON5)")
+    p.add_argument("--bus-config", default=None, help="bus settings file (JSON5)")
     p.add_argument(
         "--data-dir", default=None, help="outbox and database folder (default: agent-ID)"
     )
-    p.add_argument("--start-cell", required=True, help="row,col on the database grid")
+    p.add_argument("--start-cell", default=None, help="row,col on the database grid")
     p.add_argument(
-        "--epoch", type=float, default=None, help="unix time of step 0 (default: now + 5 s)"
+        "--epoch", type=float, default=None, help="unix time of step 0 (default: the bus clock)"
     )
-    p.add_argument("--time-scale", type=float, default=1.0, help="mission s per wall s")
-    p.add_argument("--first-step", type=int, default=10, help="database step of planning step 0")
-    p.add_argument("--steps", type=int, default=10)
-    p.add_argument("--horizon", type=int, default=2)
+    p.add_argument("--time-scale", type=float, default=None, help="mission s per wall s")
+    p.add_argument("--first-step", type=int, default=None, help="database step of planning step 0")
+    p.add_argument("--steps", type=int, default=None)
+    p.add_argument("--horizon", type=int, default=None)
     p.add_argument(
-        "--clock-timeout", type=float, default=60.0, help="s to wait for the mission clock"
+        "--clock-timeout", type=float, default=None, help="s to wait for the mission clock"
+    )
+    p.add_argument("--vehicle", choices=("sim", "mavlink"), default=None, help="vehicle backend")
+    p.add_argument(
+        "--mavlink", default=None, metavar="URL",
+        help="autopilot link, e.g. udp:127.0.0.1:14550 (implies --vehicle mavlink)",
+    )  # fmt: skip
+    p.add_argument("--log-file", default=None, help="log to this file (default: stderr)")
+    p.add_argument(
+        "--check", action="store_true",
+        help="check the settings, the bus reach and the autopilot link, print what is wrong",
+    )  # fmt: skip
+    p.add_argument(
+        "--check-timeout", type=float, default=5.0, help="s to wait for the ground in --check"
     )
     p.add_argument(
         "--timeout", type=float, default=0.0, help="give up after this many s (0: never)"
     )
     p.add_argument("--json", action="store_true", help="print one JSON summary on exit")
+
+
+def settings(args: argparse.Namespace) -> AgentFile:
+    """The settings: defaults, then ``--config``, then the flags; checked.
+
+    Raises
+    ------
+    AgentConfigError
+        A bad file or setting, or a required one (id, start cell) missing.
+    """
+    from agents.config import AgentConfigError, load_agent_file, parse_agent_settings
+
+    base = load_agent_file(args.config) if args.config else parse_agent_settings({})
+    data = base.model_dump()
+    for key, flag in (("id", args.id), ("mission", args.mission), ("data_dir", args.data_dir)):
+        if flag is not None:
+            data[key] = flag
+    if args.start_cell is not None:
+        data["start_cell"] = _cell(args.start_cell)
+    for key, flag in (
+        ("epoch", args.epoch), ("time_scale", args.time_scale), ("first_step", args.first_step),
+        ("steps", args.steps), ("clock_timeout_s", args.clock_timeout),
+    ):  # fmt: skip
+        if flag is not None:
+            data["timing"][key] = flag
+    if args.horizon is not None:
+        data["planning"]["horizon"] = args.horizon
+    if args.mavlink is not None:
+        data["vehicle"].update(kind="mavlink", url=args.mavlink)
+    if args.vehicle is not None:
+        data["vehicle"]["kind"] = args.vehicle
+    if args.log_file is not None:
+        data["log"]["file"] = args.log_file
+    where = f"agent config {args.config!r}" if args.config else "agent settings"
+    cfg = parse_agent_settings(data, source=where)
+    if cfg.id is None:
+        raise AgentConfigError(f"{where}: id: required (set it in the file or give --id)")
+    if cfg.start_cell is None:
+        raise AgentConfigError(
+            f"{where}: start_cell: required (set it in the file or give --start-cell ROW,COL)"
+        )
+    if cfg.vehicle.kind == "mavlink" and not cfg.vehicle.url:
+        raise AgentConfigError(f"{where}: vehicle.url: required for the mavlink vehicle")
+    return cfg
+
+
+def bus_config(args: argparse.Namespace, cfg: AgentFile) -> BusConfig:
+    """The bus settings: the file's ``[bus]`` table (or ``--bus-config``), then the flags."""
+    from swarm.bus.config import BusConfig
+
+    base = BusConfig.from_mapping(cfg.bus, source="[bus] of the agent settings")
+    return BusConfig.from_args(args.listen, args.connect, args.bus_config, base=base)
+
+
+def make_vehicle_factory(cfg: AgentFile) -> Callable[[Any], Any] | None:
+    """``factory(database) -> Vehicle`` for the mavlink backend (None: the simulated one).
+
+    The local frame's origin is the database grid's corner unless the file gives one.
+    """
+    if cfg.vehicle.kind != "mavlink":
+        return None
+    v = cfg.vehicle
+    key = v.signing_key()
+
+    def factory(db: Any) -> Any:
+        from agents.vehicles.mavlink import DropConfig, MavlinkVehicle
+
+        lat, lon = v.origin_lat, v.origin_lon
+        if lat is None or lon is None:
+            lons, lats = db.grid.to_lonlat([0.0], [0.0])
+            lat, lon = float(lats[0]), float(lons[0])
+        return MavlinkVehicle(
+            v.url, origin_lat=lat, origin_lon=lon, origin_alt_m=v.origin_alt_m,
+            drop=DropConfig(**v.drop.model_dump()), signing_key=key,
+            heartbeat_timeout_s=v.heartbeat_timeout_s, link_timeout_s=v.link_timeout_s,
+        )  # fmt: skip
+
+    return factory
 
 
 def _cell(text: str) -> tuple[int, int]:
@@ -76,38 +179,66 @@ def _vehicle_summary(agent: Any) -> dict[str, Any]:
     return out
 
 
-def _timing(node: Any, args: argparse.Namespace, stop: threading.Event) -> tuple | None:
-    """(epoch, time scale, first step, steps): from the flags, or from the mission clock."""
+def _query_clock(node: Any, mission: str, timeout: float = 2.0) -> Any:
     from swarm.bus.keys import clock_key
     from swarm.messages import MissionClock
 
-    if args.epoch is not None:
-        return args.epoch, args.time_scale, args.first_step, args.steps
-    end = time.monotonic() + args.clock_timeout
+    for _, msg in node.query(clock_key(mission), timeout=timeout):
+        if isinstance(msg, MissionClock):
+            return msg
+    return None
+
+
+def _timing(node: Any, cfg: AgentFile, stop: threading.Event) -> tuple | None:
+    """(epoch, time scale, first step, steps): from the settings, or from the mission clock."""
+    t = cfg.timing
+    if t.epoch is not None:
+        return t.epoch, t.time_scale, t.first_step, t.steps
+    end = time.monotonic() + t.clock_timeout_s
     while time.monotonic() < end and not stop.is_set():
-        for _, msg in node.query(clock_key(args.mission), timeout=2.0):
-            if isinstance(msg, MissionClock):
-                log.info("agent %s: mission clock from %s: epoch %.3f, x%g, steps %d..%d",
-                         args.id, msg.src, msg.epoch, msg.time_scale, msg.first_step,
-                         msg.first_step + msg.steps - 1)  # fmt: skip
-                return msg.epoch, msg.time_scale, msg.first_step, msg.steps
+        msg = _query_clock(node, cfg.mission)
+        if msg is not None:
+            log.info("agent %s: mission clock from %s: epoch %.3f, x%g, steps %d..%d",
+                     cfg.id, msg.src, msg.epoch, msg.time_scale, msg.first_step,
+                     msg.first_step + msg.steps - 1)  # fmt: skip
+            return msg.epoch, msg.time_scale, msg.first_step, msg.steps
         stop.wait(0.5)
     return None
 
 
+def _log_to(cfg: AgentFile) -> None:
+    """Send the log to the settings' file, at their level (SWARM_LOG still wins)."""
+    import os
+
+    root = logging.getLogger()
+    if "SWARM_LOG" not in os.environ:
+        root.setLevel(cfg.log.level.upper())
+    if cfg.log.file:
+        try:
+            h = logging.FileHandler(cfg.log.file, encoding="utf-8")
+        except OSError as exc:
+            raise InputError(f"log.file {cfg.log.file!r}: cannot open: {exc.strerror}") from None
+        h.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+        root.addHandler(h)
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    """Fly the mission; return the summary."""
+    """Fly the mission (or, with ``--check``, check it can be flown); return the summary."""
     from agents.agent import Agent, AgentConfig
     from agents.sensors import WorldSensor
-    from swarm.bus.config import BusConfig
     from swarm.bus.node import BusNode
 
-    bus_cfg = BusConfig.from_args(args.listen, args.connect, args.config)
-    start_cell = _cell(args.start_cell)
+    if args.check:
+        return check(args)
+    cfg_file = settings(args)
+    bus_cfg = bus_config(args, cfg_file)
+    _log_to(cfg_file)
+    assert cfg_file.id is not None and cfg_file.start_cell is not None
+    aid: str = cfg_file.id
     stop = threading.Event()
 
     def _stop(signum: int, _frame: object) -> None:
-        log.info("agent %s: signal %d, stopping", args.id, signum)
+        log.info("agent %s: signal %d, stopping", aid, signum)
         stop.set()
 
     signal.signal(signal.SIGTERM, _stop)
@@ -115,38 +246,38 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     t0 = time.time()
     from swarm.sensing.warmup import warm_up
 
-    log.info("agent %s: planners ready in %.2f s", args.id, warm_up())
+    log.info("agent %s: planners ready in %.2f s", aid, warm_up())
     with BusNode(
-        bus_cfg, mission=args.mission, node_id=args.id, role="agent", announce=False
+        bus_cfg, mission=cfg_file.mission, node_id=aid, role="agent", announce=False
     ) as node:
-        timing = _timing(node, args, stop)
+        timing = _timing(node, cfg_file, stop)
         if timing is None:
             raise InputError(
-                f"no mission clock on the bus within {args.clock_timeout:g} s "
+                f"no mission clock on the bus within {cfg_file.timing.clock_timeout_s:g} s "
                 "(start `swarm world`, or give --epoch)"
             )
         epoch, scale, first, steps = timing
         cfg = AgentConfig(
-            agent_id=args.id, start_cell=start_cell,
-            data_dir=Path(args.data_dir or f"agent-{args.id}"), epoch=epoch, time_scale=scale,
-            first_step=first, steps=steps, horizon=args.horizon,
+            agent_id=aid, start_cell=cfg_file.start_cell,
+            data_dir=Path(cfg_file.data_dir or f"agent-{aid}"), epoch=epoch, time_scale=scale,
+            first_step=first, steps=steps, **cfg_file.planning.model_dump(),
         )  # fmt: skip
-        agent = Agent(node, cfg, WorldSensor(node))
+        agent = Agent(node, cfg, WorldSensor(node), vehicle_factory=make_vehicle_factory(cfg_file))
         try:
             agent.start()
             node.announce()
-            print(f"agent {args.id}: ready", flush=True)
+            print(f"agent {aid}: ready", flush=True)
             while not stop.wait(0.02):
                 agent.tick()
                 if agent.finished():
                     break
                 if args.timeout and time.time() - t0 > args.timeout:
                     log.warning(
-                        "agent %s: timeout with %d events queued", args.id, agent.outbox.depth()
+                        "agent %s: timeout with %d events queued", aid, agent.outbox.depth()
                     )
                     break
             summary = {
-                "agent": args.id,
+                "agent": aid,
                 "steps_flown": agent.done_step + 1,
                 "queued": agent.outbox.depth(),
                 "finished": agent.finished(),
@@ -169,8 +300,100 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             agent.close()
     if not args.json:
         print(
-            f"agent {args.id}: {summary['steps_flown']} steps, {summary['queued']} queued,"
+            f"agent {aid}: {summary['steps_flown']} steps, {summary['queued']} queued,"
             f" estimate v{summary['estimate_version']}",
             flush=True,
         )
     return summary
+
+
+def check(args: argparse.Namespace) -> dict[str, Any]:
+    """``swarm agent --check``: one line per check on stdout; ``ok`` False when any failed."""
+    checks: list[dict[str, Any]] = []
+
+    def say(name: str, ok: bool | None, detail: str) -> None:
+        """``ok`` None: not checked (it depends on a check that failed)."""
+        checks.append({"check": name, "ok": ok, "detail": detail})
+        if not args.json:
+            word = {True: "ok  ", False: "FAIL", None: "skip"}[ok]
+            print(f"{word}  {name:<10} {detail}", flush=True)
+
+    def result() -> dict[str, Any]:
+        return {"ok": all(c["ok"] is not False for c in checks), "checks": checks}
+
+    try:
+        cfg = settings(args)
+        bus = bus_config(args, cfg)
+    except SwarmError as exc:
+        say("settings", False, str(exc))
+        return result()
+    say("settings", True, f"{args.config or 'flags only'}: agent {cfg.id}, mission {cfg.mission}")
+    data_dir = Path(cfg.data_dir or f"agent-{cfg.id}")
+    try:
+        data_dir.mkdir(parents=True, exist_ok=True)
+        probe = data_dir / ".write-check"
+        probe.write_bytes(b"")
+        probe.unlink()
+        say("data_dir", True, f"{data_dir} is writable")
+    except OSError as exc:
+        say("data_dir", False, f"{data_dir}: {exc.strerror or exc}")
+    _check_bus(cfg, bus, args.check_timeout, say)
+    _check_vehicle(cfg, say)
+    return result()
+
+
+def _check_bus(cfg: AgentFile, bus: BusConfig, timeout: float, say: Callable[..., None]) -> None:
+    from swarm.bus.node import BusNode
+
+    ground = cfg.planning.ground_id
+    try:
+        node = BusNode(bus, mission=cfg.mission, node_id=f"{cfg.id}-check", role="agent",
+                       announce=False)  # fmt: skip
+    except SwarmError as exc:
+        say("bus", False, str(exc))
+        return
+    with node:
+        end = time.monotonic() + timeout
+        state = node.link_state(ground)
+        while state == "lost" and time.monotonic() < end:
+            time.sleep(0.1)
+            state = node.link_state(ground)
+        where = ", ".join(bus.connect) or "no connect endpoints"
+        if state == "lost":
+            say("bus", False, f"ground {ground!r} not reached within {timeout:g} s ({where})")
+        else:
+            say("bus", True, f"ground {ground!r} reached ({state}) via {where}")
+        if cfg.timing.epoch is not None:
+            say("clock", True, f"epoch {cfg.timing.epoch:.3f} from the settings")
+        else:
+            msg = _query_clock(node, cfg.mission) if state != "lost" else None
+            if state == "lost":
+                say("clock", None, "not checked: the bus reaches no ground")
+            elif msg is None:
+                say("clock", False, "no mission clock on the bus and no timing.epoch set")
+            else:
+                say("clock", True, f"mission clock from {msg.src}: x{msg.time_scale:g}, "
+                                   f"{msg.steps} steps")  # fmt: skip
+
+
+def _check_vehicle(cfg: AgentFile, say: Callable[..., None]) -> None:
+    if cfg.vehicle.kind == "sim":
+        say("autopilot", True, "simulated vehicle: nothing to reach")
+        return
+    from agents.vehicles.mavlink import DropConfig, MavlinkVehicle
+
+    v = cfg.vehicle
+    try:
+        veh = MavlinkVehicle(
+            v.url, origin_lat=v.origin_lat or 0.0, origin_lon=v.origin_lon or 0.0,
+            drop=DropConfig(**v.drop.model_dump()), signing_key=v.signing_key(),
+            heartbeat_timeout_s=v.heartbeat_timeout_s, link_timeout_s=v.link_timeout_s,
+        )  # fmt: skip
+        try:
+            info = veh.start()
+        finally:
+            veh.close()
+    except SwarmError as exc:
+        say("autopilot", False, str(exc))
+        return
+    say("autopilot", True, f"{v.url}: {info.autopilot} ({info.kind}), heartbeat received")

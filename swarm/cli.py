@@ -281,6 +281,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.json:
         json.dump(result, sys.stdout)
         sys.stdout.write("\n")
+    if args.command == "agent" and getattr(args, "check", False) and not result["ok"]:
+        return 1  # swarm agent --check found something wrong (printed above)
     return 0
 
 

@@ -303,8 +303,10 @@ class BusConfig:
         listen: Sequence[str] | None = None,
         connect: Sequence[str] | None = None,
         config_file: str | Path | None = None,
+        *,
+        base: BusConfig | None = None,
     ) -> BusConfig:
-        """Layer defaults, a config file and the command line.
+        """Layer defaults (or ``base``), a config file and the command line.
 
         Parameters
         ----------
@@ -319,7 +321,10 @@ class BusConfig:
         BusConfigError
             A bad file, key, value or endpoint, named in the message.
         """
-        base = cls.from_file(config_file) if config_file is not None else cls()
+        if config_file is not None:
+            base = cls.from_file(config_file)
+        elif base is None:
+            base = cls()
         changes: dict[str, Any] = {}
         if listen is not None:
             changes["listen"] = listen

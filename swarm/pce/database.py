@@ -173,6 +173,30 @@ class GridInfo:
             raise InputError(f"grid.origin: expected two finite numbers, got {self.origin!r}")
         object.__setattr__(self, "origin", origin)
 
+    def to_lonlat(
+        self, x_m: npt.ArrayLike, y_m: npt.ArrayLike
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """WGS84 (lon, lat) of local points: ``x_m`` east and ``y_m`` along the rows from
+        ``origin`` (the frame of the agents and the world), through ``crs``.
+
+        Raises
+        ------
+        InputError
+            The CRS cannot be transformed to WGS84 (e.g. an engineering CRS).
+        """
+        from rasterio.errors import CRSError
+        from rasterio.warp import transform
+
+        x = np.atleast_1d(np.asarray(x_m, dtype=np.float64))
+        y = np.atleast_1d(np.asarray(y_m, dtype=np.float64))
+        cx = self.origin[0] + np.sign(self.dx_m) * x
+        cy = self.origin[1] + np.sign(self.dy_m) * y
+        try:
+            lon, lat = transform(self.crs, "EPSG:4326", cx.ravel().tolist(), cy.ravel().tolist())
+        except (CRSError, ValueError) as exc:
+            raise InputError(f"grid.crs {self.crs!r}: no transform to WGS84 ({exc})") from None
+        return np.asarray(lon).reshape(x.shape), np.asarray(lat).reshape(y.shape)
+
 
 def _now_iso() -> str:
     return datetime.now(UTC).isoformat(timespec="seconds")

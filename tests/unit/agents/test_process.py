@@ -1,0 +1,150 @@
+"""``swarm agent`` settings (TOML file + flags) and ``swarm agent --check`` against real peers."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+from pymavlink.dialects.v20 import common as M
+
+from agents.config import AgentConfigError, load_agent_file
+from agents.process import add_arguments, bus_config, settings
+from swarm.bus.config import BusConfig
+from swarm.bus.node import BusNode
+from tests.integration.test_faults import free_ports, loopback
+from tests.unit.agents.vehicles.test_mavlink import free_udp_port, mavsdk_vehicle  # noqa: F401
+
+ROOT = Path(__file__).resolve().parents[3]
+EXAMPLE = ROOT / "docs" / "agent.toml"
+
+
+def _args(*argv: str) -> argparse.Namespace:
+    p = argparse.ArgumentParser()
+    add_arguments(p)
+    return p.parse_args(list(argv))
+
+
+def test_the_documented_example_is_valid_and_complete() -> None:
+    cfg = load_agent_file(EXAMPLE)
+    assert (cfg.id, cfg.start_cell, cfg.vehicle.kind) == ("uav1", (27, 12), "mavlink")
+    assert cfg.vehicle.drop.pwm == 1900 and cfg.planning.horizon == 2
+    assert cfg.timing.epoch is None  # commented out: the bus clock
+    bus = bus_config(_args(), cfg)
+    assert bus.connect == ("tcp/10.0.0.1:7447",) and bus.lease_ms == 1000
+    # every setting of every section appears in the example, so the file documents them all
+    text = EXAMPLE.read_text()
+    sections = {"log": cfg.log, "timing": cfg.timing, "planning": cfg.planning,
+                "vehicle": cfg.vehicle, "vehicle.drop": cfg.vehicle.drop}  # fmt: skip
+    for section, model in sections.items():
+        assert f"[{section}]" in text
+        for name in type(model).model_fields:
+            if name != "drop":
+                assert f"{name} =" in text, f"{section}.{name} is not in docs/agent.toml"
+
+
+def test_flags_override_the_file(tmp_path: Path) -> None:
+    args = _args(
+        "--config", str(EXAMPLE), "--id", "uav7", "--start-cell", "3,4",
+        "--mavlink", "tcp:127.0.0.1:5760", "--connect", "tcp/127.0.0.1:7000",
+        "--epoch", "1800000000", "--horizon", "3",
+    )  # fmt: skip
+    cfg = settings(args)
+    assert (cfg.id, cfg.start_cell, cfg.vehicle.url) == ("uav7", (3, 4), "tcp:127.0.0.1:5760")
+    assert cfg.timing.epoch == 1800000000 and cfg.planning.horizon == 3
+    assert cfg.vehicle.drop.servo == 9  # the file's, untouched
+    assert bus_config(args, cfg).connect == ("tcp/127.0.0.1:7000",)
+    # no file at all: the flags alone, the simulated vehicle
+    only = settings(_args("--id", "uav2", "--start-cell", "1,1"))
+    assert only.vehicle.kind == "sim" and only.mission == "demo"
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ('id = "uav1"\nstart_cell = [1, 2]\n[planing]\nhorizon = 2\n', "planing: unknown key"),
+        ('id = "uav1"\nstart_cell = [1, 2]\n[vehicle]\nkind = "mavlnk"\n', "vehicle.kind"),
+        ('id = "uav1"\nstart_cell = [1, 2]\n[vehicle.drop]\npwm = 99\n', "vehicle.drop.pwm"),
+        ('id = "uav 1"\nstart_cell = [1, 2]\n', "id: Value error"),
+        ('id = "uav1"\nstart_cell = [1]\n', "start_cell"),
+        ('id = "uav1"\n', "start_cell: required"),
+        ("start_cell = [1, 2]\n", "id: required"),
+        ('id = "uav1"\nstart_cell = [1, 2]\n[vehicle]\nkind = "mavlink"\n', "vehicle.url"),
+        ('id = "uav1"\nstart_cell = [1, 2]\n[bus]\nlisten = ["tcp/nowhere"]\n', "nowhere"),
+        ("id = uav1\n", "not TOML"),
+    ],
+)
+def test_bad_settings_are_one_line_errors_naming_the_key(
+    tmp_path: Path, text: str, match: str
+) -> None:
+    f = tmp_path / "agent.toml"
+    f.write_text(text)
+    with pytest.raises(Exception, match=match) as info:
+        args = _args("--config", str(f))
+        bus_config(args, settings(args))
+    assert "\n" not in str(info.value)
+    assert isinstance(info.value, AgentConfigError) or "BusConfigError" in type(info.value).__name__
+
+
+def test_signing_key_file(tmp_path: Path) -> None:
+    good = tmp_path / "key.hex"
+    good.write_text("ab" * 32 + "\n")
+    f = tmp_path / "a.toml"
+    f.write_text(f'id = "u1"\nstart_cell = [0, 0]\n[vehicle]\nsigning_key_file = "{good}"\n')
+    assert load_agent_file(f).vehicle.signing_key() == bytes([0xAB]) * 32
+    (tmp_path / "short").write_bytes(b"abc")
+    f.write_text(
+        f'id = "u1"\nstart_cell = [0, 0]\n[vehicle]\nsigning_key_file = "{tmp_path / "short"}"\n'
+    )
+    with pytest.raises(AgentConfigError, match="32 bytes or 64 hex"):
+        load_agent_file(f).vehicle.signing_key()
+
+
+def _check(cfg_file: Path, *extra: str) -> tuple[int, dict[str, Any], str]:
+    proc = subprocess.run(
+        [sys.executable, "-m", "swarm.cli", "agent", "--config", str(cfg_file), "--check",
+         "--check-timeout", "10", "--json", *extra],
+        capture_output=True, text=True, timeout=120, cwd=ROOT,
+    )  # fmt: skip
+    out = json.loads(proc.stdout) if proc.stdout.strip() else {}
+    return proc.returncode, out, proc.stderr
+
+
+@pytest.mark.slow
+def test_check_passes_with_a_ground_and_an_ardupilot_and_names_what_fails(
+    tmp_path: Path,
+    mavsdk_vehicle: Any,  # noqa: F811
+) -> None:
+    (g_port,) = free_ports(1)
+    udp = free_udp_port()
+    mavsdk_vehicle(udp, M.MAV_AUTOPILOT_ARDUPILOTMEGA, 3)
+    cfg_file = tmp_path / "uav1.toml"
+    cfg_file.write_text(
+        f'id = "uav1"\nmission = "chk"\ndata_dir = "{tmp_path / "uav1"}"\nstart_cell = [1, 2]\n'
+        f'[bus]\nconnect = ["{loopback(g_port)}"]\n'
+        f"[timing]\nepoch = {time.time() + 60:.3f}\n"
+        f'[vehicle]\nkind = "mavlink"\nurl = "udpout:127.0.0.1:{udp}"\nheartbeat_timeout_s = 5.0\n'
+    )
+    with BusNode(
+        BusConfig(listen=[loopback(g_port)]), mission="chk", node_id="ground", role="ground"
+    ):
+        rc, out, err = _check(cfg_file)
+    assert rc == 0, (out, err)
+    by_name = {c["check"]: c for c in out["checks"]}
+    assert set(by_name) == {"settings", "data_dir", "bus", "clock", "autopilot"}
+    assert all(c["ok"] for c in out["checks"]), out
+    assert "ardupilot" in by_name["autopilot"]["detail"]
+    assert "reached (direct)" in by_name["bus"]["detail"]
+    # nothing listening: the ground and the autopilot are named as the failures
+    silent = f"udpout:127.0.0.1:{free_udp_port()}"
+    rc, out, err = _check(cfg_file, "--check-timeout", "1", "--mavlink", silent)
+    assert rc == 1, (out, err)
+    failed = {c["check"]: c["detail"] for c in out["checks"] if c["ok"] is False}
+    assert set(failed) == {"bus", "autopilot"}, out
+    assert loopback(g_port) in failed["bus"] and "no heartbeat" in failed["autopilot"]
+    assert "Traceback" not in err
