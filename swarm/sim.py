@@ -406,7 +406,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if args.baseline != "none":
         report["baseline"] = _baseline(args, db_path, steps, first, starts, report["param_truth"])
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
-    _write_tracks(agent_reports, out)
+    _write_tracks(agent_reports, out, db_path)
     try:
         _picture(db_path, ground, out, first, steps)
         _uncertainty_picture(report, out)
@@ -588,20 +588,26 @@ def _baseline(
     return out
 
 
-def _write_tracks(agent_reports: dict[str, dict[str, Any]], out: Path) -> None:
+def _write_tracks(agent_reports: dict[str, dict[str, Any]], out: Path, db_path: Path) -> None:
+    """``tracks.geojson``: each UAV's track in WGS84 lon/lat, times in mission s."""
+    from swarm.pce.database import read_database
+
+    grid = read_database(db_path).grid
     feats = []
     for a, r in sorted(agent_reports.items()):
         tr = r.get("track") or []
         if len(tr) < 2:
             continue
+        lon, lat = grid.to_lonlat([p[1] for p in tr], [p[2] for p in tr])
         feats.append({
             "type": "Feature",
             "properties": {"agent": a, "times_s": [p[0] for p in tr]},
-            "geometry": {"type": "LineString", "coordinates": [[p[1], p[2]] for p in tr]},
+            "geometry": {"type": "LineString",
+                         "coordinates": [[round(float(x), 7), round(float(y), 7)]
+                                         for x, y in zip(lon, lat, strict=True)]},
         })  # fmt: skip
     (out / "tracks.geojson").write_text(json.dumps({
-        "type": "FeatureCollection", "name": "UAV tracks (local x east, y south, m)",
-        "features": feats,
+        "type": "FeatureCollection", "name": "UAV tracks (WGS84 lon/lat)", "features": feats,
     }) + "\n")  # fmt: skip
 
 
