@@ -1,0 +1,201 @@
+"""compose.yaml end to end: the image built without a registry, a mission in containers, a relay.
+
+The image comes from ``docker/build-local.sh``: a Debian base from Debian's packages and the
+project from a wheelhouse. The composition (ground, world, three UAVs) then flies 10 steps.
+uav3's ground link is cut with ``docker network disconnect`` for a few steps. The test
+checks that the ground stores every measurement exactly once, and that uav3 sent events
+through a peer meanwhile. It supports Compose v2 (``docker compose``) and Debian's v1
+(``docker-compose``). It is skipped, with the reason, where no Docker engine runs.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from tests.integration.test_faults import free_ports
+
+pytestmark = pytest.mark.slow
+
+ROOT = Path(__file__).resolve().parents[2]
+IMAGE = os.environ.get("FLOODSWARM_IMAGE", "floodswarm:test")
+STEPS = 10
+SPEEDUP = 30.0  # a 90 s step takes 3 s
+AGENTS = ("uav1", "uav2", "uav3")
+
+
+def _run(cmd: list[str], timeout: float = 120, **kw: Any) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, **kw)
+
+
+def _compose_tool() -> list[str] | None:
+    if shutil.which("docker") and _run(["docker", "compose", "version"]).returncode == 0:
+        return ["docker", "compose"]
+    if shutil.which("docker-compose"):
+        return ["docker-compose"]
+    return None
+
+
+def _skip_reason() -> str | None:
+    if shutil.which("docker") is None:
+        return "no docker client installed"
+    info = _run(["docker", "info", "--format", "{{.ServerVersion}}"])
+    if info.returncode != 0:
+        return f"no Docker engine runs here ({info.stderr.strip().splitlines()[-1:]})"
+    if _compose_tool() is None:
+        return "neither `docker compose` (v2) nor `docker-compose` (v1) is installed"
+    base = os.environ.get("FLOODSWARM_BASE", "floodswarm-base:bookworm")
+    have_base = _run(["docker", "image", "inspect", base]).returncode == 0
+    if not have_base and shutil.which("debootstrap") is None:
+        return "debootstrap is not installed, so no base image can be built without a registry"
+    return None
+
+
+class Composition:
+    def __init__(self, project: str, env: dict[str, str]) -> None:
+        self.tool = _compose_tool() or []
+        self.project = project
+        self.env = env
+
+    def compose(self, *args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+        cmd = [*self.tool, "-p", self.project, "-f", str(ROOT / "compose.yaml"), *args]
+        return _run(cmd, timeout=timeout, env=self.env, cwd=ROOT)
+
+    def container(self, service: str) -> str:
+        cid = self.compose("ps", "-q", service).stdout.strip()
+        assert cid, f"no container for {service}"
+        return cid
+
+    def logs(self, service: str) -> str:
+        out = _run(["docker", "logs", self.container(service)])
+        return out.stdout + out.stderr
+
+    def state(self, service: str) -> tuple[str, int]:
+        out = _run(
+            ["docker", "inspect", "-f", "{{.State.Status}} {{.State.ExitCode}}",
+             self.container(service)]
+        )  # fmt: skip
+        status, code = out.stdout.split()
+        return status, int(code)
+
+    def network(self, name: str) -> str:
+        out = _run(
+            ["docker", "network", "ls", "-q",
+             "--filter", f"label=com.docker.compose.project={self.project}",
+             "--filter", f"label=com.docker.compose.network={name}"]
+        )  # fmt: skip
+        nid = out.stdout.strip()
+        assert nid, f"no network {name} of {self.project}"
+        return nid
+
+
+def _summary(text: str) -> dict[str, Any]:
+    """The last JSON object a process printed (its --json summary on exit)."""
+    for line in reversed(text.splitlines()):
+        line = line.strip()
+        if line.startswith("{"):
+            try:
+                return json.loads(line)
+            except ValueError:
+                continue
+    raise AssertionError(f"no JSON summary in:\n{text[-2000:]}")
+
+
+def _wait(pred: Any, timeout: float, what: str, comp: Composition) -> None:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return
+        time.sleep(1.0)
+    tails = "\n".join(f"--- {s}\n{comp.logs(s)[-1500:]}" for s in ("ground", "world", *AGENTS))
+    raise AssertionError(f"{what}: not within {timeout:.0f} s\n{tails}")
+
+
+@pytest.fixture(scope="module")
+def composition() -> Iterator[dict[str, Any]]:
+    reason = _skip_reason()
+    if reason is not None:
+        pytest.skip(reason)
+    built = _run(
+        [str(ROOT / "docker" / "build-local.sh")], timeout=1500,
+        env={**os.environ, "PYTHON": sys.executable, "FLOODSWARM_IMAGE": IMAGE},
+    )  # fmt: skip
+    assert built.returncode == 0, f"docker/build-local.sh failed:\n{built.stdout}\n{built.stderr}"
+    (port,) = free_ports(1)
+    env = {
+        **os.environ, "FLOODSWARM_IMAGE": IMAGE, "STEPS": str(STEPS), "SPEEDUP": str(SPEEDUP),
+        "START_IN": "45", "GROUND_PORT": str(port), "SEED": "1",
+    }  # fmt: skip
+    comp = Composition(f"fswtest{os.getpid()}", env)
+    try:
+        up = comp.compose("up", "-d", "--no-build", timeout=600)
+        assert up.returncode == 0, up.stderr
+        # the mission starts: uav3 drops its first drifter
+        _wait(lambda: "dropped uav3-s0" in comp.logs("uav3"), 300, "uav3's first drop", comp)
+        ground_link = comp.network("ground-link")
+        cut = _run(["docker", "network", "disconnect", ground_link, comp.container("uav3")])
+        assert cut.returncode == 0, cut.stderr
+        t_cut = time.monotonic()
+        # three steps later uav3 has dropped and measured with no ground link of its own
+        _wait(lambda: "dropped uav3-s4" in comp.logs("uav3"), 120, "uav3 flying on", comp)
+        back = _run(["docker", "network", "connect", ground_link, comp.container("uav3")])
+        assert back.returncode == 0, back.stderr
+        cut_s = time.monotonic() - t_cut
+        _wait(lambda: all(comp.state(a)[0] == "exited" for a in AGENTS), 300, "agents done", comp)
+        agents = {a: (comp.state(a)[1], _summary(comp.logs(a))) for a in AGENTS}
+        stop = comp.compose("stop", "ground", "world", timeout=120)
+        assert stop.returncode == 0, stop.stderr
+        ground = _summary(comp.logs("ground"))
+        yield {"agents": agents, "ground": ground, "cut_s": cut_s, "uav3_log": comp.logs("uav3")}
+    finally:
+        comp.compose("down", "-v", "--remove-orphans", timeout=300)
+
+
+def test_every_measurement_lands_once_through_the_containers(composition: dict[str, Any]) -> None:
+    expected = sorted(f"{a}-m{s}" for a in AGENTS for s in range(STEPS))
+    for a, (code, summary) in composition["agents"].items():
+        assert code == 0, f"{a} exited {code}"
+        assert summary["steps_flown"] == STEPS and summary["queued"] == 0, summary
+    ground = composition["ground"]
+    assert ground["measurement_ids"] == expected
+    assert ground["estimate_version"] >= 2
+
+
+def test_a_cut_ground_link_is_relayed_by_the_mesh(composition: dict[str, Any]) -> None:
+    _, uav3 = composition["agents"]["uav3"]
+    states = [s for _, s in uav3["link_log"]]
+    print(f"uav3 ground link: {uav3['link_log']}; cut {composition['cut_s']:.1f} s; "
+          f"sent through a peer: {uav3['relayed_sent']}")  # fmt: skip
+    assert "relayed" in states, uav3["link_log"]
+    assert uav3["relayed_sent"] > 0
+    assert states[-1] == "direct"  # and back on its own link after the reconnect
+
+
+def test_the_apt_mirror_comes_from_the_machines_sources(tmp_path: Path) -> None:
+    sys.path.insert(0, str(ROOT / "docker"))
+    try:
+        from apt_mirror import mirrors
+    finally:
+        sys.path.pop(0)
+    (tmp_path / "sources.list.d").mkdir()
+    (tmp_path / "sources.list.d" / "debian.sources").write_text(
+        "Types: deb\nURIs: http://mirror.example/debian\nSuites: bookworm bookworm-updates\n"
+        "Components: main\n\nTypes: deb\nURIs: http://mirror.example/debian-security\n"
+        "Suites: bookworm-security\nComponents: main\n"
+    )
+    (tmp_path / "sources.list").write_text(
+        "# comment\ndeb [arch=amd64] http://other.example/debian bookworm main\n"
+    )
+    assert mirrors("bookworm", tmp_path) == [
+        "http://mirror.example/debian", "http://other.example/debian"
+    ]  # fmt: skip
+    assert mirrors("trixie", tmp_path) == []
