@@ -66,6 +66,7 @@ from agents.vehicles import Vehicle, VehicleError, VehicleStatus
 from swarm.bus.keys import (
     ack_key,
     agents_selector,
+    clock_key,
     database_key,
     drop_key,
     estimate_key,
@@ -83,6 +84,7 @@ from swarm.messages import (
     FloodEstimate,
     Measurement,
     Message,
+    MissionClock,
     PlanIntent,
     decode,
     encode,
@@ -115,6 +117,12 @@ class AgentConfig:
         Mission seconds per wall second (1 on a real UAV, > 1 in simulation).
     first_step, steps : int
         Database step of planning step 0, and the number of steps flown.
+    extend_legs : bool
+        Spend a leg's spare time on flooded checkpoints before the drop
+        (:func:`swarm.routing.legs.extend_leg`; the drop stays in time).
+    tour_home_m : float
+        Distance budget of the coverage tour home after the last drop, m (the
+        tour is the direct geodesic when the budget is shorter; 0: stay).
     """
 
     agent_id: str
@@ -136,6 +144,8 @@ class AgentConfig:
     max_clock_skew_s: float = 1.0
     read_window_s: float = 10.0
     alt_m: float = 50.0
+    extend_legs: bool = True
+    tour_home_m: float = 1500.0
 
     def check(self) -> None:
         """InputError naming the first bad setting."""
@@ -148,6 +158,8 @@ class AgentConfig:
                 f"read_window_s {self.read_window_s}: must be > 0 and under step_s - 1 s"
             )
         reach_radius_m(self.speed_m_s, self.step_s, self.tau_s)
+        if not self.tour_home_m >= 0:
+            raise InputError(f"tour_home_m must be >= 0, got {self.tour_home_m}")
 
 
 class Agent:
@@ -191,6 +203,12 @@ class Agent:
         self._vehicle_started = False
         self.vehicle_status: VehicleStatus | None = None
         self.leg: _Leg | None = None
+        #: planning steps never flown: the agent was behind the clock when they began
+        self.skipped_steps: list[int] = []
+        #: (mission s, new time scale) of each clock change adopted
+        self.clock_changes: list[tuple[float, float]] = []
+        #: the tour home after the last drop: "pending", "flying", "home" or "none" (not flown)
+        self.home = "pending" if cfg.tour_home_m > 0 else "none"
         #: drops whose drifters are still to be read: (step, drop, end of the read window, mission s)
         self.pending: list[tuple[int, DropEvent, float]] = []
         self._last_read_try: dict[str, float] = {}
@@ -211,7 +229,8 @@ class Agent:
         #: legs flown and flooded ground inspected, geodesic against straight legs
         self.coverage: dict[str, float] = dict.fromkeys(
             ("legs", "geodesic_legs", "distance_m", "flooded_cells", "straight_distance_m",
-             "straight_flooded_cells"), 0.0,
+             "straight_flooded_cells", "checkpoints", "home_distance_m", "home_flooded_cells",
+             "home_straight_flooded_cells"), 0.0,
         )  # fmt: skip
         #: largest |local clock - sender's stamp| seen per source, s (a lower bound of the skew
         #: plus the delivery delay)
@@ -260,6 +279,7 @@ class Agent:
             sub(ack_key(m, self.id), self._on_ack),
             sub(agents_selector(m, "state"), self._on_state, reliable=False),
             sub(agents_selector(m, "drop"), self._on_drop),
+            sub(clock_key(m), self._on_clock),
         ]
         self.outbox.retry_now()
 
@@ -286,6 +306,7 @@ class Agent:
             and self.leg is None
             and not self.pending
             and self.outbox.depth() == 0
+            and self.home in ("home", "none")
         )
 
     # ------------------------------------------------------------------ handlers
@@ -314,6 +335,22 @@ class Agent:
                     self.estimate = msg
                 if all(e.version != msg.version for e in self.estimates):
                     self.estimates = sorted([*self.estimates, msg], key=lambda e: e.version)[-8:]
+
+    def _on_clock(self, key: str, msg: Message) -> None:
+        """Adopt a changed mission clock (the world slowed the mission down)."""
+        if not isinstance(msg, MissionClock):
+            return
+        cfg = self.cfg
+        if (msg.epoch, msg.time_scale) == (cfg.epoch, cfg.time_scale) or msg.time_scale <= 0:
+            return
+        now = self.clock()
+        before = self.mission_time(now)
+        self.cfg = dataclasses.replace(cfg, epoch=msg.epoch, time_scale=msg.time_scale)
+        self.clock_changes.append((round(before, 1), msg.time_scale))
+        log.warning(
+            "agent %s: mission clock from %s: x%g -> x%g at mission time %.0f s (now %.0f s)",
+            self.id, msg.src, cfg.time_scale, msg.time_scale, before, self.mission_time(now),
+        )  # fmt: skip
 
     def _on_announce(self, key: str, msg: Message) -> None:
         if not isinstance(msg, DatabaseAnnounce) or msg.sha256 == self.db_sha:
@@ -385,8 +422,18 @@ class Agent:
             if (st is not None and st.arrived) or self.mission_time(now) >= self.leg.drop_by_s:
                 self._drop(now)
         if self.leg is None and self.done_step < s < self.cfg.steps and not listening:
+            if s > self.done_step + 1 and self.done_step >= 0:
+                missed = list(range(self.done_step + 1, s))
+                self.skipped_steps += missed
+                log.warning(
+                    "agent %s: steps %s skipped: the agent was behind the mission clock (down, or "
+                    "x%g is more than this machine keeps up with)",
+                    self.id, missed, self.cfg.time_scale,
+                )  # fmt: skip
             self.start_step(s)
         self._read_drifters(now)
+        if self.leg is None and self.done_step >= self.cfg.steps - 1:
+            self._fly_home()
 
     def _resend(self, kind: str, payload: bytes, now: float) -> None:
         msg = decode(payload)
@@ -524,17 +571,24 @@ class Agent:
         est = self._estimate_for(step) or self.estimate
         if est is None or self.db is None or self.cell == cell:
             return [end]
-        from swarm.routing.legs import plan_leg
+        from swarm.routing.legs import extend_leg, plan_leg
 
         idx = int(np.clip(t - est.first_step, 0, est.flooded.shape[0] - 1))
         flooded = np.asarray(est.flooded[idx], dtype=bool)
         budget = reach_radius_m(self.cfg.speed_m_s, self.cfg.step_s, self.cfg.tau_s)
+        # the time to the drop deadline, flown at the planning speed with a 20 % margin
+        drop_by = (step + 1) * self.cfg.step_s - self.cfg.read_window_s - 1.0
+        spare_m = 0.8 * self.cfg.speed_m_s * (drop_by - self.mission_time())
         try:
-            leg = plan_leg(flooded, self.cell, cell, (hx, hy), budget_m=budget)
+            if self.cfg.extend_legs and spare_m > budget:
+                leg = extend_leg(flooded, self.cell, cell, (hx, hy), budget_m=spare_m, seed=step)
+            else:
+                leg = plan_leg(flooded, self.cell, cell, (hx, hy), budget_m=budget)
         except SwarmError as exc:  # a bad estimate must not stop the mission
             log.warning("agent %s: no geodesic leg for step %d: %s", self.id, step, exc)
             return [end]
         c = self.coverage
+        c["checkpoints"] += len(leg.via)
         c["legs"] += 1
         c["geodesic_legs"] += int(leg.geodesic)
         c["distance_m"] += leg.length_m
@@ -609,6 +663,51 @@ class Agent:
             self.leg = dataclasses.replace(self.leg, drop_by_s=-np.inf)  # drop right here
         self.events.append(f"step {step}: team {team}, drop {cell}")
         log.info("agent %s: step %d, team %s, to %s", self.id, step, team, cell)
+
+    def _fly_home(self) -> None:
+        """After the last drop: a coverage tour home (to the start cell), then done."""
+        if self.home == "flying":
+            st = self.vehicle_status
+            if st is not None and st.arrived:
+                self.home = "home"
+                log.info("agent %s: home after the coverage tour", self.id)
+            return
+        if self.home != "pending":
+            return
+        home = (int(self.cfg.start_cell[0]), int(self.cfg.start_cell[1]))
+        hx, hy = self._spacing()
+        est = self.estimate
+        if est is None or self.db is None or self.vehicle is None:
+            self.home = "none"
+            return
+        from swarm.routing.legs import extend_leg
+
+        flooded = np.asarray(est.flooded[-1], dtype=bool)
+        try:
+            leg = extend_leg(flooded, self.cell, home, (hx, hy),
+                             budget_m=self.cfg.tour_home_m, max_via=6, seed=self.cfg.steps)  # fmt: skip
+        except SwarmError as exc:
+            log.warning("agent %s: no tour home: %s", self.id, exc)
+            self.home = "none"
+            return
+        xs = (leg.points[:, 1] + 0.5) * hx
+        ys = (leg.points[:, 0] + 0.5) * hy
+        keep = simplify_xy(xs, ys, 0.25 * min(hx, hy))[1:]
+        route = [(float(xs[i]), float(ys[i])) for i in keep] or [((home[1] + 0.5) * hx,
+                                                                   (home[0] + 0.5) * hy)]  # fmt: skip
+        try:
+            self._ensure_vehicle().fly_route(route, self.cfg.alt_m)
+        except VehicleError as exc:
+            log.warning("agent %s: the vehicle refused the tour home: %s", self.id, exc)
+            self.home = "none"
+            return
+        self.vehicle_status = None
+        self.home = "flying"
+        self.coverage["home_distance_m"] = leg.length_m
+        self.coverage["home_flooded_cells"] = leg.flooded_cells
+        self.coverage["home_straight_flooded_cells"] = leg.straight_flooded_cells
+        log.info("agent %s: coverage tour home: %.0f m through %d checkpoints, %d flooded cells",
+                 self.id, leg.length_m, len(leg.via), leg.flooded_cells)  # fmt: skip
 
     def _drop(self, now: float) -> None:
         """Release the drifter where the vehicle is; the drop event goes through the outbox."""

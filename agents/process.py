@@ -284,6 +284,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 "estimate_version": agent.estimate.version if agent.estimate else 0,
                 "coverage": agent.coverage,
                 "late_drops": agent.late_drops,
+                "skipped_steps": agent.skipped_steps,
+                "clock_changes": agent.clock_changes,
                 "relayed_sent": agent.relayed_sent,
                 "link_log": agent.link_log,
                 "track": agent.track,

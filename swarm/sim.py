@@ -204,19 +204,23 @@ def parse_cut(text: str) -> tuple[str, float, float]:
 
 
 class _Monitor:
-    """A read-only node behind the ground: the agents' states and the estimate, for progress."""
+    """A read-only node behind the ground: the agents' states, the estimate and the clock."""
 
-    def __init__(self, mission: str, ground_port: int) -> None:
+    def __init__(self, mission: str, ground_port: int, epoch: float, time_scale: float) -> None:
         from swarm.bus.config import BusConfig
-        from swarm.bus.keys import agents_selector, estimate_key
+        from swarm.bus.keys import agents_selector, clock_key, estimate_key
         from swarm.bus.node import BusNode
 
         cfg = BusConfig.from_args([], [f"tcp/127.0.0.1:{ground_port}"])
         self.node = BusNode(cfg, mission=mission, node_id="sim-monitor", role="monitor")
         self.states: dict[str, Any] = {}
         self.version = 0
+        #: the mission clock now (the world slows it down when the agents fall behind)
+        self.epoch, self.time_scale = float(epoch), float(time_scale)
+        self.changes: list[float] = []
         self.node.subscribe(agents_selector(mission, "state"), self._state, reliable=False)
         self.node.subscribe(estimate_key(mission), self._estimate)
+        self.node.subscribe(clock_key(mission), self._clock)
 
     def _state(self, _key: str, msg: Any) -> None:
         self.states[msg.agent] = msg
@@ -224,11 +228,19 @@ class _Monitor:
     def _estimate(self, _key: str, msg: Any) -> None:
         self.version = max(self.version, int(msg.version))
 
+    def _clock(self, _key: str, msg: Any) -> None:
+        if msg.time_scale > 0 and (msg.epoch, msg.time_scale) != (self.epoch, self.time_scale):
+            self.epoch, self.time_scale = float(msg.epoch), float(msg.time_scale)
+            self.changes.append(self.time_scale)
+
+    def mission_s(self, now: float) -> float:
+        return (now - self.epoch) * self.time_scale
+
     def line(self) -> str:
         links = " ".join(
             f"{a}:{st.link[0]}{st.queue_depth or ''}" for a, st in sorted(self.states.items())
         )
-        return f"estimate v{self.version} | {links}"
+        return f"estimate v{self.version} | x{self.time_scale:g} | {links}"
 
     def close(self) -> None:
         self.node.close()
@@ -312,7 +324,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     procs: dict[str, tuple[subprocess.Popen[bytes], Path]] = {}
     proxies: dict[str, Any] = {}
     monitor: _Monitor | None = None
-    step_wall = scenario.output_dt_s / args.time_scale
     t0 = time.time()
     epoch = 0.0
     outages: list[dict[str, Any]] = []
@@ -347,20 +358,35 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 else f"tcp/127.0.0.1:{g_port}"
             )  # fmt: skip
             conn = [ground_ep] + [f"tcp/127.0.0.1:{a_ports[j]}" for j in range(i)]
-            cmd = [*py, "agent", "--id", aid, "--mission", args.mission,
-                   "--listen", f"tcp/127.0.0.1:{a_ports[i]}",
-                   "--data-dir", str(out / aid), "--start-cell", "{},{}".format(*starts[i]),
-                   "--timeout", repr(args.startup + steps * step_wall + 90.0), "--json"]  # fmt: skip
+            cmd = [
+                *py,
+                "agent",
+                "--id",
+                aid,
+                "--mission",
+                args.mission,
+                "--listen",
+                f"tcp/127.0.0.1:{a_ports[i]}",
+                "--data-dir",
+                str(out / aid),
+                "--start-cell",
+                "{},{}".format(*starts[i]),
+                "--json",
+            ]  # fmt: skip (no --timeout: the world may slow the mission down)
             for c in conn:
                 cmd += ["--connect", c]
             procs[aid] = _spawn(cmd, logs, aid)
-        monitor = _Monitor(args.mission, g_port)
+        monitor = _Monitor(args.mission, g_port, epoch, args.time_scale)
         from tqdm import tqdm
 
         bar = tqdm(total=steps, desc="mission steps", unit="step", disable=not progress)
-        deadline = epoch + steps * step_wall + 90.0
-        while time.time() < deadline:
-            tau = (time.time() - epoch) * args.time_scale
+        seen_changes = 0
+        while time.time() < monitor.epoch + steps * scenario.output_dt_s / monitor.time_scale + 90:
+            tau = monitor.mission_s(time.time())
+            if len(monitor.changes) > seen_changes:
+                seen_changes = len(monitor.changes)
+                _say(progress, f"swarm sim: the agents fell behind the clock; the world slowed "
+                               f"the mission to x{monitor.time_scale:g} at {tau:.0f} s")  # fmt: skip
             for agent, t1, t2 in cuts:
                 link = proxies[agent]
                 if t1 <= tau < t2 and not link.is_cut:
@@ -487,6 +513,10 @@ def _report(
         "steps": steps,
         "first_step": first,
         "time_scale": args.time_scale,
+        # the world halves the speed-up when an agent falls two steps behind the clock
+        "clock_changes": world.get("clock_changes", []),
+        "time_scale_final": world.get("time_scale", args.time_scale),
+        "skipped_steps": {a: r.get("skipped_steps", []) for a, r in agent_reports.items()},
         "wall_s": wall,
         "param_names": world.get("param_names") or list(scenario.parameter_names),
         "param_truth": truth.tolist(),
@@ -692,18 +722,33 @@ def _markdown(r: dict[str, Any]) -> str:
         uav_lines.append(
             f"- {a}: flew {num((u.get('distance_m') or 0) / 1000, '.2f')} km, battery left "
             f"{num(u.get('battery'), '.0%')}; {int(c.get('geodesic_legs', 0))} of "
-            f"{int(c.get('legs', 0))} legs along the geodesic, {int(c.get('flooded_cells', 0))} "
+            f"{int(c.get('legs', 0))} legs along the geodesic, {int(c.get('checkpoints', 0))} "
+            f"flooded checkpoints added, {int(c.get('flooded_cells', 0))} "
             f"flooded cells inspected (straight legs between the same drops: "
-            f"{int(c.get('straight_flooded_cells', 0))}); ground link: {', '.join(outs) or '-'}\n"
+            f"{int(c.get('straight_flooded_cells', 0))}); tour home "
+            f"{num((c.get('home_distance_m') or 0) / 1000, '.2f')} km, "
+            f"{int(c.get('home_flooded_cells', 0))} flooded cells (straight home: "
+            f"{int(c.get('home_straight_flooded_cells', 0))}); ground link: "
+            f"{', '.join(outs) or '-'}\n"
         )
     cut = "; ".join(
         f"{o['agent']} cut at {o['cut_s']:.0f} s, restored at {o.get('restored_s', float('nan')):.0f} s"
         for o in r["link_outages"]
     )  # fmt: skip
+    speed = f"speed-up {r['time_scale']:g}"
+    for ch in r.get("clock_changes") or []:
+        speed += (f"; slowed to {ch['time_scale']:g} at {ch['at_mission_s']:.0f} s, "
+                  f"{ch['agent']} {ch['lag_steps']} steps behind")  # fmt: skip
+    skipped = {a: v for a, v in (r.get("skipped_steps") or {}).items() if v}
+    behind = (
+        "- the machine did not keep up: " + ", ".join(f"{a} skipped steps {v}" for a, v in
+                                                       sorted(skipped.items())) + "\n"
+        if skipped else ""
+    )  # fmt: skip
     return (
         f"# swarm sim: {r['agents']} agents x {r['steps']} steps on {r['scenario']}\n\n"
         f"- mission time {r['steps'] * 90 / 60:.1f} min in {r['wall_s']:.1f} s wall "
-        f"(speed-up {r['time_scale']:g})\n"
+        f"({speed})\n{behind}"
         f"- measurements stored: {r['measurements_stored']} of {r['measurements_expected']}"
         f"{' (each exactly once)' if r['exactly_once'] else ''}; lost: {r['lost_measurements']}\n"
         f"- joint plans: {'all agents agreed' if not r['plan_disagreements'] else str(r['plan_disagreements']) + ' disagreements'}\n"

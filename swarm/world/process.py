@@ -11,6 +11,13 @@ mission's simulated time, and serves both:
   drifter's :class:`~swarm.messages.DropEvent`, which puts the drifter in the
   water if the world has not heard the drop on ``agent/*/drop`` yet.
 
+The world also keeps the mission honest about its speed: when an agent's
+state shows it two planning steps or more behind the clock (the machine
+cannot keep up with ``--time-scale``), the world halves the time scale, keeping
+mission time continuous, publishes the new :class:`~swarm.messages.MissionClock`
+on ``swarm/<m>/clock`` and says so in its log and summary (``clock_changes``);
+the agents and ``swarm sim`` adopt it. ``--no-keep-up`` turns this off.
+
 The truth is never published. On exit (SIGINT, SIGTERM or ``--duration``) it
 writes ``world.json`` (the hidden parameters, what it served) and
 ``drifters.geojson`` (every drifter's track) in ``--out``; with ``--json`` the
@@ -54,6 +61,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--start-in", type=float, default=10.0, help="s to mission time 0 (no --epoch)")
     p.add_argument("--gps-error", type=float, default=0.25, help="drifter GPS error bound, m")
     p.add_argument("--read-window", type=float, default=10.0, help="drifter read window, s")
+    p.add_argument(
+        "--no-keep-up", dest="keep_up", action="store_false",
+        help="never slow the mission down when agents fall behind the clock",
+    )  # fmt: skip
     p.add_argument("--out", default="world-data", help="folder for world.json and tracks")
     p.add_argument("--duration", type=float, default=0.0, help="exit after this many s (0: run)")
     p.add_argument("--json", action="store_true", help="print one JSON summary on exit")
@@ -87,7 +98,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from swarm.bus.keys import agents_selector, clock_key, drifters_selector, parse_key
     from swarm.bus.node import BusNode, SequenceCounter
     from swarm.flood.scenario import load_scenario
-    from swarm.messages import DrifterFix, DropEvent, Message, MissionClock
+    from swarm.messages import AgentState, DrifterFix, DropEvent, Message, MissionClock
     from swarm.world.model import World, WorldError, hidden_parameters
 
     if not args.time_scale > 0 or args.steps < 1 or args.first_step < 0:
@@ -111,9 +122,47 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     lock = threading.Lock()
     seq = SequenceCounter()
     served = {"clock": 0, "reads": 0, "refused": 0, "drops_heard": 0}
+    changes: list[dict[str, Any]] = []
+    last_change = [-float("inf")]
+    node_ref: list[Any] = []
 
     def mission_s(unix: float) -> float:
         return (unix - epoch) * scale
+
+    def clock_msg() -> MissionClock:
+        return MissionClock(
+            src=args.id, seq=seq(), time=time.time(), mission=args.mission, epoch=epoch,
+            time_scale=scale, step_s=world.step_s, first_step=args.first_step, steps=args.steps,
+        )  # fmt: skip
+
+    def on_state(_key: str, msg: Message) -> None:
+        """Halve the time scale when an agent is two steps or more behind the clock."""
+        nonlocal epoch, scale
+        if not isinstance(msg, AgentState) or not args.keep_up:
+            return
+        now = time.time()
+        with lock:
+            tau = mission_s(now)
+            step = int(tau // world.step_s)
+            lag = step - msg.plan_step
+            # one change at a time: give the last one two (new) steps to take effect
+            settle = 2.0 * world.step_s / scale
+            if not (0 <= step < args.steps and lag >= 2 and scale > 1.0):
+                return
+            if now - last_change[0] < settle:
+                return
+            new = max(1.0, scale / 2.0)
+            epoch, scale = now - tau / new, new
+            last_change[0] = now
+            changes.append({"at_mission_s": round(tau, 1), "agent": msg.agent, "lag_steps": lag,
+                            "time_scale": new})  # fmt: skip
+            fresh = clock_msg()
+        log.warning(
+            "world: %s is %d steps behind the clock at mission time %.0f s: this machine does "
+            "not keep up; slowing the mission to x%g", msg.agent, lag, tau, new,
+        )  # fmt: skip
+        if node_ref:
+            node_ref[0].publish_reliable(clock_key(args.mission), fresh)
 
     def put_drop(d: DropEvent) -> None:
         with lock:
@@ -129,10 +178,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
     def answer_clock(asked: str, _req: Message | None) -> Iterator[tuple[str, Message]]:
         served["clock"] += 1
-        yield clock_key(args.mission), MissionClock(
-            src=args.id, seq=seq(), time=time.time(), mission=args.mission, epoch=epoch,
-            time_scale=scale, step_s=world.step_s, first_step=args.first_step, steps=args.steps,
-        )  # fmt: skip
+        with lock:
+            msg = clock_msg()
+        yield clock_key(args.mission), msg
 
     def answer_read(asked: str, req: Message | None) -> Iterator[tuple[str, Message]]:
         key = parse_key(asked)  # a concrete key: one drifter, one time
@@ -163,7 +211,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     signal.signal(signal.SIGINT, _stop)
     cfg = BusConfig.from_args(args.listen, args.connect, args.config)
     with BusNode(cfg, mission=args.mission, node_id=args.id, role="world", announce=False) as node:
+        node_ref.append(node)
         node.subscribe(agents_selector(args.mission, "drop"), on_drop)
+        node.subscribe(agents_selector(args.mission, "state"), on_state, reliable=False)
         node.declare_queryable(clock_key(args.mission), answer_clock)
         node.declare_queryable(drifters_selector(args.mission), answer_read)
         node.announce()
@@ -184,6 +234,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "param_physical": world.params.tolist(),
         "epoch": epoch,
         "time_scale": scale,
+        "clock_changes": changes,
         "drifters": len(world.drifters),
         "served": served,
         "bus": bus,

@@ -12,8 +12,10 @@ from agents.agent import Agent, AgentConfig
 from agents.sensors import LocalWorldSensor
 from ground_station.service import GroundConfig, GroundStation
 from ground_station.store import SQLiteStore
+from swarm.bus.keys import clock_key
 from swarm.bus.memory import MemoryBus
 from swarm.flood.scenario import load_scenario
+from swarm.messages import MissionClock
 from swarm.pce.build import build_database
 from swarm.world.model import World
 
@@ -94,6 +96,48 @@ def test_agents_plan_the_same_joint_plan_and_everything_lands_once(
         assert cells[(t, "uav1")] != cells[(t, "uav2")]  # never the same cell in one step
     assert ground.transport.stats.total == 0  # nothing malformed on the way
     assert ground.transport.stats.snapshot()["accepted"] > 0
+
+
+def test_after_the_last_drop_the_uav_flies_a_coverage_tour_home(
+    tmp_path: Path, database: Path, world: World
+) -> None:
+    clock = Clock()
+    _bus, _store, ground, agents = _mission(tmp_path, database, clock, ["uav1"], world)
+    a = agents["uav1"]
+    end = clock.t + 6.0
+    while a.done_step < 3 and clock.t < end:  # to the last drop
+        _advance(clock, ground, agents, clock.t + 0.25)
+    assert a.done_step == 3 and a.home == "flying" and not a.finished()
+    _advance(clock, ground, agents, clock.t + 4.0)
+    assert a.home == "home" and a.finished()
+    st = a.vehicle_status
+    hx, hy = a._spacing()
+    r, c = a.cfg.start_cell
+    assert st is not None and np.hypot(st.x_m - (c + 0.5) * hx, st.y_m - (r + 0.5) * hy) < 2.0
+    cov = a.coverage
+    assert 0 < cov["home_distance_m"] <= a.cfg.tour_home_m
+    assert cov["home_flooded_cells"] >= cov["home_straight_flooded_cells"]
+
+
+def test_a_slowed_mission_clock_is_adopted_with_continuous_time(
+    tmp_path: Path, database: Path, world: World
+) -> None:
+    clock = Clock()
+    bus, _store, ground, agents = _mission(tmp_path, database, clock, ["uav1"], world)
+    a = agents["uav1"]
+    _advance(clock, ground, agents, clock.t + 2.5)  # mission time 135 s at x90
+    tau = a.mission_time()
+    new_epoch = clock.t - tau / 45.0  # the world's change: same mission time, half the speed
+    w = bus.transport("world", mission=MISSION, role="world")
+    w.publish_reliable(
+        clock_key(MISSION),
+        MissionClock(src="world", seq=1, time=clock.t, mission=MISSION, epoch=new_epoch,
+                     time_scale=45.0, step_s=90.0, first_step=10, steps=4),
+    )  # fmt: skip
+    assert a.cfg.time_scale == 45.0 and a.mission_time() == pytest.approx(tau)
+    assert a.clock_changes == [(round(tau, 1), 45.0)]
+    _advance(clock, ground, agents, clock.t + 2.0)  # 90 mission s now, not 180
+    assert a.mission_time() == pytest.approx(tau + 90.0)
 
 
 def test_outage_queues_and_delivers_exactly_once(
