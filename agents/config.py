@@ -102,6 +102,8 @@ class PlanningSection(_Section):
     peer_timeout_s: Annotated[float, Field(gt=0)] = 3.0
     max_clock_skew_s: Annotated[float, Field(gt=0)] = 1.0
     ground_id: str = "ground"
+    extend_legs: bool = True
+    tour_home_m: Annotated[float, Field(ge=0)] = 1500.0
 
 
 class DropSection(_Section):
