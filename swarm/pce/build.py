@@ -38,7 +38,7 @@ from swarm.pce.ensemble import run_ensemble
 from swarm.pce.expansion import HoldoutError, fit_pce, holdout_error, n_terms
 from swarm.pce.sampling import Prior, sample_priors
 
-__all__ = ["BuildReport", "build_database", "run_member"]
+__all__ = ["BuildReport", "build_database", "run_member", "scenario_grid"]
 
 VARS = ("vx", "vy", "depth")
 
@@ -175,16 +175,7 @@ def build_database(
                 float(np.sqrt(num[mm].sum() / den[mm].sum())) if den[mm].sum() > 0 else float("nan")
             )
             (wet if name == "velocity" else edge)["velocity"] = val
-    ter = scenario.terrain
-    a, _, c, _, e, f = ter.transform
-    grid = GridInfo(
-        ny=ter.shape[0],
-        nx=ter.shape[1],
-        dx_m=float(a),
-        dy_m=float(e),
-        crs=ter.crs,
-        origin=(float(c), float(f)),
-    )
+    grid = scenario_grid(scenario)
     times = np.arange(1, train["vx"].shape[1] + 1) * scenario.output_dt_s
     db = CoefficientDatabase.from_pces(
         grid, times, pces, members=members, holdout=errs or None, error_maps=maps or None
@@ -196,7 +187,7 @@ def build_database(
         members=members,
         holdout=holdout,
         order=order,
-        grid=ter.shape,
+        grid=scenario.terrain.shape,
         steps=int(times.size),
         ensemble_s=t1 - t0,
         fit_s=t2 - t1,
@@ -207,3 +198,13 @@ def build_database(
         holdout_per_step=per_step,
         content_sha256=digest,
     )
+
+
+def scenario_grid(scenario: Scenario) -> GridInfo:
+    """The grid (size, cell sizes, CRS, corner) of a scenario's terrain."""
+    ter = scenario.terrain
+    a, _, c, _, e, f = ter.transform
+    return GridInfo(
+        ny=ter.shape[0], nx=ter.shape[1], dx_m=float(a), dy_m=float(e), crs=ter.crs,
+        origin=(float(c), float(f)),
+    )  # fmt: skip

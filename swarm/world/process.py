@@ -71,8 +71,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _geojson(world: Any) -> dict[str, Any]:
+    """Every drifter's track, WGS84 lon/lat (GeoJSON), with the local metres as properties."""
+    from swarm.pce.build import scenario_grid
+
+    grid = scenario_grid(world.scenario)
     feats = []
     for d in world.drifters.values():
+        lon, lat = grid.to_lonlat([p[1] for p in d.track], [p[2] for p in d.track])
         feats.append(
             {
                 "type": "Feature",
@@ -81,15 +86,18 @@ def _geojson(world: Any) -> dict[str, Any]:
                     "agent": d.agent,
                     "dropped_at_s": d.dropped_at_s,
                     "times_s": [round(p[0], 3) for p in d.track],
+                    "local_xy_m": [[round(p[1], 2), round(p[2], 2)] for p in d.track],
                 },
                 "geometry": {
                     "type": "LineString",
-                    "coordinates": [[round(p[1], 2), round(p[2], 2)] for p in d.track],
+                    "coordinates": [
+                        [round(float(x), 7), round(float(y), 7)]
+                        for x, y in zip(lon, lat, strict=True)
+                    ],
                 },
             }
         )
-    return {"type": "FeatureCollection", "name": "drifters (local x east, y south, m)",
-            "features": feats}  # fmt: skip
+    return {"type": "FeatureCollection", "name": "drifters (WGS84 lon/lat)", "features": feats}
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:

@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+
 
 def test_sim_lands_every_measurement_once_and_relays_a_cut_agent(tmp_path: Path) -> None:
     out = tmp_path / "sim"
@@ -36,6 +38,15 @@ def test_sim_lands_every_measurement_once_and_relays_a_cut_agent(tmp_path: Path)
     assert {f["properties"]["agent"] for f in tracks["features"]} == {"uav1", "uav2", "uav3"}
     drifters = json.loads((out / "world" / "drifters.geojson").read_text())
     assert len(drifters["features"]) == 15
+    # GeoJSON is WGS84 lon/lat: the canyon's grid lies in UTM 11N near 118.3 W, 34.3 N
+    for f in tracks["features"] + drifters["features"]:
+        lon, lat = np.array(f["geometry"]["coordinates"]).T
+        assert (
+            (-118.4 < lon).all()
+            and (lon < -118.2).all()
+            and (34.2 < lat).all()
+            and (lat < 34.4).all()
+        )
     for name in ("report.json", "report.md", "mission.png", "uncertainty.png",
                  "ground/ground.sqlite", "logs/ground.log", "logs/world.log"):  # fmt: skip
         assert (out / name).stat().st_size > 0
