@@ -680,7 +680,9 @@ def ground_restart(database: Path, tmp_path_factory: pytest.TempPathFactory) -> 
     Same data folder and port; the agents fly on while it is down. An observer on uav1's
     router records the estimates that reach it and the agents' states.
     """
-    steps = 10
+    # 20 steps (40 s): the restarted ground (5 to 9 s to come up on 2 loaded cores) is up
+    # with steps to spare, so its estimates reach agents that are still flying
+    steps = 20
     tmp = tmp_path_factory.mktemp("ground-restart")
     mission = Mission(tmp, database, steps)
     obs = None
@@ -702,6 +704,11 @@ def ground_restart(database: Path, tmp_path_factory: pytest.TempPathFactory) -> 
         ground2 = mission.ground([loopback(p_ground)], name="ground-restarted")
         ground2.wait_ready()
         t_up = time.time()
+        before = first["estimate_version"]
+        obs.wait(
+            lambda lines: any(x["kind"] == "estimate" and x["version"] > before for x in lines),
+            "estimate of the restarted ground on uav1's router",
+        )
         wait_finished([uav1, uav2], mission)
         final = ground2.stop()
     except BaseException:
