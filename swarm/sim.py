@@ -153,7 +153,15 @@ def _starts(db_path: Path, j: int, first: int, radius: float) -> list[tuple[int,
     return [(int(r), int(cc)) for r, cc in cells]
 
 
-def _picture(db_path: Path, ground: dict[str, Any], out: Path, first: int, steps: int) -> None:
+def _picture(
+    db_path: Path,
+    ground: dict[str, Any],
+    out: Path,
+    first: int,
+    steps: int,
+    agent_reports: dict[str, dict[str, Any]] | None = None,
+) -> None:
+    """``mission.png``: the final estimated depth, each UAV's flown track and its drops."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -174,12 +182,21 @@ def _picture(db_path: Path, ground: dict[str, Any], out: Path, first: int, steps
     by_agent: dict[str, list[tuple[int, list[int]]]] = {}
     for d in ground.get("drop_cells", []):
         by_agent.setdefault(d["agent"], []).append((d["step"], d["cell"]))
-    for agent, drops in sorted(by_agent.items()):
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for i, (agent, drops) in enumerate(sorted(by_agent.items())):
+        col = colors[i % len(colors)]
+        track = (agent_reports or {}).get(agent, {}).get("track") or []
+        if len(track) > 1:
+            tr = np.array(track, dtype=float)
+            ax.plot(tr[:, 1], tr[:, 2], "-", color=col, lw=0.9, alpha=0.8)
         pts = np.array([c for _, c in sorted(drops)], dtype=float)
-        ax.plot((pts[:, 1] + 0.5) * hx, (pts[:, 0] + 0.5) * hy, "-o", ms=4, lw=1.4, label=agent)
+        ax.plot((pts[:, 1] + 0.5) * hx, (pts[:, 0] + 0.5) * hy, "o", color=col, ms=4,
+                label=f"{agent}: track and drops")  # fmt: skip
+    ax.set_xlim(0, nx * hx)
+    ax.set_ylim(ny * hy, 0)
     ax.set_xlabel("x, m")
     ax.set_ylabel("y, m (south)")
-    ax.set_title("swarm sim: drifter drops on the final estimate")
+    ax.set_title("swarm sim: flown tracks and drifter drops on the final estimate")
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "mission.png", dpi=110)
@@ -434,7 +451,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     _write_tracks(agent_reports, out, db_path)
     try:
-        _picture(db_path, ground, out, first, steps)
+        _picture(db_path, ground, out, first, steps, agent_reports)
         _uncertainty_picture(report, out)
     except SwarmError:
         pass
