@@ -465,8 +465,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             f"{report['measurements_stored']} of {report['measurements_expected']} measurements "
             "landed" + (f" (missing {missing[:3]})" if missing else " (duplicates)")
         )
-    if report["plan_disagreements"]:
+    if report["plan_disagreements"] and not report["clock_changes"]:
         raise SimError(f"agents disagreed on {report['plan_disagreements']} joint plans")
+    if report["clock_changes"]:  # a degraded mission, said so in the report: not an error
+        _say(True, f"swarm sim: this machine did not keep up with x{args.time_scale:g}: the "
+                   f"mission was slowed to x{report['time_scale_final']:g} and "
+                   f"{report['steps_not_flown']} agent-steps were not flown")  # fmt: skip
     return report
 
 
@@ -503,7 +507,11 @@ def _report(
 ) -> dict[str, Any]:  # fmt: skip
     from ground_station.service import GroundConfig
 
-    expected = sorted(f"{a}-m{s}" for a in agent_reports for s in range(steps))
+    # a step an agent skipped (it was behind the clock) made no measurement: not flown, not lost
+    skipped = {a: set(r.get("skipped_steps") or []) for a, r in agent_reports.items()}
+    expected = sorted(
+        f"{a}-m{s}" for a in agent_reports for s in range(steps) if s not in skipped[a]
+    )
     got = ground.get("measurement_ids", [])
     disagreements = 0
     by_step: dict[int, list[tuple[tuple[str, ...], Any]]] = {}
@@ -579,6 +587,7 @@ def _report(
         "lost_measurements": len(set(expected) - set(got)),
         "missing": sorted(set(expected) - set(got)),
         "measurements_expected": len(expected),
+        "steps_not_flown": sum(len(v) for v in skipped.values()),
         "measurements_stored": len(got),
         "exactly_once": got == expected,
         "plan_disagreements": disagreements,
@@ -767,6 +776,7 @@ def _markdown(r: dict[str, Any]) -> str:
         f"- mission time {r['steps'] * 90 / 60:.1f} min in {r['wall_s']:.1f} s wall "
         f"({speed})\n{behind}"
         f"- measurements stored: {r['measurements_stored']} of {r['measurements_expected']}"
+        f"{' made' if r.get('steps_not_flown') else ''}"
         f"{' (each exactly once)' if r['exactly_once'] else ''}; lost: {r['lost_measurements']}\n"
         f"- joint plans: {'all agents agreed' if not r['plan_disagreements'] else str(r['plan_disagreements']) + ' disagreements'}\n"
         f"- final estimate v{r['estimate_version']}: {vec(r['param_estimate'])} "

@@ -134,8 +134,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     last_change = [-float("inf")]
     node_ref: list[Any] = []
 
+    #: (unix time from which it holds, epoch, scale) of each clock: a drop stamped before a
+    #: slow-down is timed by the clock of its moment, so mission time is continuous
+    segments: list[tuple[float, float, float]] = [(-float("inf"), epoch, scale)]
+
     def mission_s(unix: float) -> float:
-        return (unix - epoch) * scale
+        _, e, k = next(seg for seg in reversed(segments) if seg[0] <= unix)
+        return (unix - e) * k
 
     def clock_msg() -> MissionClock:
         return MissionClock(
@@ -161,6 +166,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 return
             new = max(1.0, scale / 2.0)
             epoch, scale = now - tau / new, new
+            segments.append((now, epoch, scale))
             last_change[0] = now
             changes.append({"at_mission_s": round(tau, 1), "agent": msg.agent, "lag_steps": lag,
                             "time_scale": new})  # fmt: skip

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 import threading
@@ -12,9 +13,9 @@ from pathlib import Path
 import pytest
 
 from swarm.bus.config import BusConfig
-from swarm.bus.keys import clock_key, state_key
+from swarm.bus.keys import clock_key, drifter_key, state_key
 from swarm.bus.node import BusNode
-from swarm.messages import AgentState, Message, MissionClock
+from swarm.messages import AgentState, DrifterFix, DropEvent, Message, MissionClock
 from tests.integration.test_faults import free_ports, loopback
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -65,6 +66,14 @@ def test_an_agent_two_steps_behind_halves_the_speed_up_with_continuous_time(
             node.publish(state_key(M, "uav1"), _state(step_now, 1))
             time.sleep(1.0)
             assert clocks == []
+            # a drifter dropped before the change, at mission time tau_d of the first clock
+            t_drop = time.time()
+            tau_d = (t_drop - first.epoch) * first.time_scale
+            drop = DropEvent(
+                src="uav1", seq=3, time=t_drop, mission=M, drop_id="uav1-d0",
+                drifter_id="uav1-s0", agent="uav1", step=0, x_m=1000.0, y_m=750.0,
+                cell=(25, 25), dropped_at=t_drop,
+            )  # fmt: skip
             # stuck at step 0 while the clock is past step 2: the world halves the speed-up
             node.publish(state_key(M, "uav1"), _state(0, 2))
             with got:
@@ -78,6 +87,16 @@ def test_an_agent_two_steps_behind_halves_the_speed_up_with_continuous_time(
             # a queried clock is the new one
             again = next(m for _, m in node.query(clock_key(M), timeout=2.0))
             assert isinstance(again, MissionClock) and again.time_scale == 150
+            # the drop stamped before the change keeps its mission time: a read window that
+            # starts right at it is answered, not refused as "before the drop"
+            t1 = math.ceil((tau_d + 10.0) * 1000) / 1000
+            time.sleep(max(0.0, (t1 - after) / 150) + 0.2)
+            errors: list[str] = []
+            fix = node.query(drifter_key(M, "uav1-s0", round(t1 * 1000)), timeout=5.0,
+                             request=drop, errors=errors)  # fmt: skip
+            assert errors == [] and len(fix) == 1, errors
+            assert isinstance(fix[0][1], DrifterFix)
+            assert fix[0][1].t0_s == pytest.approx(tau_d, abs=2e-3)
     finally:
         proc.terminate()
         out, err = proc.communicate(timeout=30)
