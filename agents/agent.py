@@ -62,7 +62,7 @@ from numpy.typing import NDArray
 
 from agents.outbox import Outbox
 from agents.sensors import Sensor
-from agents.vehicles import Vehicle, VehicleError, VehicleStatus
+from agents.vehicles import Vehicle, VehicleError, VehicleLinkError, VehicleStatus
 from swarm.bus.keys import (
     ack_key,
     agents_selector,
@@ -201,6 +201,9 @@ class Agent:
         #: builds the vehicle once the database (its map frame) is known; None: the sim
         self._vehicle_factory = vehicle_factory
         self._vehicle_started = False
+        self._vehicle_error: str | None = None  # why the last start failed
+        self._vehicle_retry_at = 0.0
+        self._vehicle_trying = threading.Event()
         self.vehicle_status: VehicleStatus | None = None
         self.leg: _Leg | None = None
         #: planning steps never flown: the agent was behind the clock when they began
@@ -612,11 +615,33 @@ class Agent:
                 (self.cell[1] + 0.5) * hx, (self.cell[0] + 0.5) * hy, clock=self.mission_time,
                 speed_m_s=1.2 * self.cfg.speed_m_s, alt_m=self.cfg.alt_m,
             )  # fmt: skip
+        if self._vehicle_started:
+            return self.vehicle
+        if self._vehicle_error is None:  # the first try waits (a healthy autopilot answers)
+            self._start_vehicle()
+        elif time.monotonic() >= self._vehicle_retry_at and not self._vehicle_trying.is_set():
+            # later tries run beside the loop, so a dead autopilot never stalls the agent
+            self._vehicle_trying.set()
+            threading.Thread(target=self._start_vehicle, daemon=True).start()
         if not self._vehicle_started:
+            raise VehicleLinkError(f"autopilot not connected: {self._vehicle_error}")
+        return self.vehicle
+
+    def _start_vehicle(self) -> None:
+        assert self.vehicle is not None
+        try:
             info = self.vehicle.start()
+        except VehicleError as exc:
+            if str(exc) != self._vehicle_error:
+                log.error("agent %s: vehicle: %s (retrying every 10 s; the mission goes on)",
+                          self.id, exc)  # fmt: skip
+            self._vehicle_error = str(exc)
+            self._vehicle_retry_at = time.monotonic() + 10.0
+        else:
             self._vehicle_started = True
             log.info("agent %s: vehicle %s (%s) ready", self.id, info.kind, info.autopilot)
-        return self.vehicle
+        finally:
+            self._vehicle_trying.clear()
 
     def _poll_vehicle(self) -> None:
         if self.vehicle is None or not self._vehicle_started:
@@ -714,6 +739,15 @@ class Agent:
         leg = self.leg
         assert leg is not None
         hx, hy = self._spacing()
+        if self.vehicle is not None and not self._vehicle_started:
+            # no autopilot, no release: a drop event now would be data about nothing
+            log.error("agent %s: step %d: no drop, the autopilot is not connected (%s)",
+                      self.id, leg.step, self._vehicle_error)  # fmt: skip
+            self.skipped_steps.append(leg.step)
+            self.done_step = leg.step
+            self.leg = None
+            self._save_progress()
+            return
         st = self.vehicle_status
         if st is not None and self.vehicle is not None:
             try:

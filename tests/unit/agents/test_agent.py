@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import dataclasses
+import logging
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
 from agents.agent import Agent, AgentConfig
 from agents.sensors import LocalWorldSensor
+from agents.vehicles import VehicleLinkError
 from ground_station.service import GroundConfig, GroundStation
 from ground_station.store import SQLiteStore
 from swarm.bus.keys import clock_key
@@ -117,6 +120,36 @@ def test_after_the_last_drop_the_uav_flies_a_coverage_tour_home(
     cov = a.coverage
     assert 0 < cov["home_distance_m"] <= a.cfg.tour_home_m
     assert cov["home_flooded_cells"] >= cov["home_straight_flooded_cells"]
+
+
+class DeadAutopilot:
+    """A MAVLink endpoint that never answers: every start fails, after no wait here."""
+
+    def __init__(self) -> None:
+        self.starts = 0
+
+    def start(self) -> Any:
+        self.starts += 1
+        raise VehicleLinkError("no heartbeat from an autopilot on udp:127.0.0.1:14550 within 3 s")
+
+    def close(self) -> None:
+        pass
+
+
+def test_a_dead_autopilot_is_said_once_and_the_others_fly_on(
+    tmp_path: Path, database: Path, world: World, caplog: pytest.LogCaptureFixture
+) -> None:
+    clock = Clock()
+    _bus, store, ground, agents = _mission(tmp_path, database, clock, ["uav1", "uav2"], world)
+    dead = DeadAutopilot()
+    agents["uav2"].vehicle = dead  # type: ignore[assignment]
+    with caplog.at_level(logging.ERROR):
+        _advance(clock, ground, agents, clock.t + 8.0)
+    assert dead.starts <= 2  # retried every 10 s of wall time beside the loop, not each step
+    assert sum("autopilot on udp" in r.getMessage() for r in caplog.records) == 1 + 4
+    ids = sorted(m.message.measurement_id for m in store.measurements(MISSION))
+    assert ids == [f"uav1-m{s}" for s in range(4)]  # uav2 dropped nothing it could not drop
+    assert agents["uav2"].skipped_steps == [0, 1, 2, 3] and agents["uav1"].finished()
 
 
 def test_a_slowed_mission_clock_is_adopted_with_continuous_time(
