@@ -434,6 +434,15 @@ class Agent:
                     self.id, missed, self.cfg.time_scale,
                 )  # fmt: skip
             self.start_step(s)
+        elif self.leg is None and s >= self.cfg.steps > self.done_step + 1:
+            # the clock ran past the mission's end while this agent was behind: what is left
+            # is not flown (and said), so the agent still reads, delivers, flies home, ends
+            missed = list(range(self.done_step + 1, self.cfg.steps))
+            self.skipped_steps += missed
+            log.warning("agent %s: steps %s not flown: the mission's time ran out first",
+                        self.id, missed)  # fmt: skip
+            self.done_step = self.cfg.steps - 1
+            self._save_progress()
         self._read_drifters(now)
         if self.leg is None and self.done_step >= self.cfg.steps - 1:
             self._fly_home()

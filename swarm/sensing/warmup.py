@@ -18,8 +18,11 @@ __all__ = ["warm_up"]
 
 
 def warm_up() -> float:
-    """Run the planners once: exact 2 x 2, greedy, and a geodesic leg; return the seconds taken."""
-    from swarm.routing.legs import plan_leg
+    """Run the planners once: exact 2 x 2, greedy, a geodesic leg and an extended one.
+
+    Returns the seconds taken.
+    """
+    from swarm.routing.legs import extend_leg, plan_leg
     from swarm.sensing.select import plan_drops, plan_two_step_exact
 
     t0 = time.perf_counter()
@@ -36,4 +39,7 @@ def warm_up() -> float:
     flooded = np.zeros((12, 12), dtype=bool)
     flooded[3:5, 1:11] = True
     plan_leg(flooded, (8, 1), (8, 10), (10.0, 10.0), budget_m=200.0)  # Eikonal + backtracking
+    # many sources at once and the coverage marks of the leg extension: 7 s to compile, which
+    # stalled every agent's first extended leg (and, in containers, the whole mission)
+    extend_leg(flooded, (8, 1), (8, 10), (10.0, 10.0), budget_m=400.0, max_via=2)
     return time.perf_counter() - t0

@@ -152,6 +152,9 @@ def composition() -> Iterator[dict[str, Any]]:
         cut_s = time.monotonic() - t_cut
         _wait(lambda: all(comp.state(a)[0] == "exited" for a in AGENTS), 300, "agents done", comp)
         agents = {a: (comp.state(a)[1], _summary(comp.logs(a))) for a in AGENTS}
+        for a in AGENTS:  # what went wrong, if anything, shows in the test's output
+            bad = [ln for ln in comp.logs(a).splitlines() if " WARNING " in ln or " ERROR " in ln]
+            print(f"--- {a}: {len(bad)} warnings/errors", *bad[-12:], sep="\n")
         stop = comp.compose("stop", "ground", "world", timeout=120)
         assert stop.returncode == 0, stop.stderr
         ground = _summary(comp.logs("ground"))

@@ -152,6 +152,24 @@ def test_a_dead_autopilot_is_said_once_and_the_others_fly_on(
     assert agents["uav2"].skipped_steps == [0, 1, 2, 3] and agents["uav1"].finished()
 
 
+def test_an_agent_behind_when_the_mission_ends_skips_the_rest_and_finishes(
+    tmp_path: Path, database: Path, world: World
+) -> None:
+    clock = Clock()
+    _bus, store, ground, agents = _mission(tmp_path, database, clock, ["uav1"], world)
+    a = agents["uav1"]
+    end = clock.t + 6.0
+    while a.done_step < 1 and clock.t < end:
+        _advance(clock, ground, agents, clock.t + 0.25)
+    while a.leg is not None:  # step 1 dropped, step 2 not begun
+        _advance(clock, ground, agents, clock.t + 0.05)
+    clock.t += 3.0  # stalled (a compile, a swap storm) past the mission's last step
+    _advance(clock, ground, agents, clock.t + 4.0)
+    assert a.skipped_steps == [2, 3] and a.finished()
+    ids = sorted(m.message.measurement_id for m in store.measurements(MISSION))
+    assert ids == ["uav1-m0", "uav1-m1"]
+
+
 def test_a_slowed_mission_clock_is_adopted_with_continuous_time(
     tmp_path: Path, database: Path, world: World
 ) -> None:
