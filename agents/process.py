@@ -137,7 +137,8 @@ def bus_config(args: argparse.Namespace, cfg: AgentFile) -> BusConfig:
 def make_vehicle_factory(cfg: AgentFile) -> Callable[[Any], Any] | None:
     """``factory(database) -> Vehicle`` for the mavlink backend (None: the simulated one).
 
-    The local frame's origin is the database grid's corner unless the file gives one.
+    The local frame's origin is the database grid's corner unless the file gives one
+    (``factory(None)``: no map yet, the origin does not matter).
     """
     if cfg.vehicle.kind != "mavlink":
         return None
@@ -148,9 +149,10 @@ def make_vehicle_factory(cfg: AgentFile) -> Callable[[Any], Any] | None:
         from agents.vehicles.mavlink import DropConfig, MavlinkVehicle
 
         lat, lon = v.origin_lat, v.origin_lon
-        if lat is None or lon is None:
+        if (lat is None or lon is None) and db is not None:
             lons, lats = db.grid.to_lonlat([0.0], [0.0])
             lat, lon = float(lats[0]), float(lons[0])
+        lat, lon = lat or 0.0, lon or 0.0  # no map yet (--check): any origin reaches the link
         return MavlinkVehicle(
             v.url, origin_lat=lat, origin_lon=lon, origin_alt_m=v.origin_alt_m,
             drop=DropConfig(**v.drop.model_dump()), signing_key=key,
@@ -382,15 +384,11 @@ def _check_vehicle(cfg: AgentFile, say: Callable[..., None]) -> None:
     if cfg.vehicle.kind == "sim":
         say("autopilot", True, "simulated vehicle: nothing to reach")
         return
-    from agents.vehicles.mavlink import DropConfig, MavlinkVehicle
-
     v = cfg.vehicle
     try:
-        veh = MavlinkVehicle(
-            v.url, origin_lat=v.origin_lat or 0.0, origin_lon=v.origin_lon or 0.0,
-            drop=DropConfig(**v.drop.model_dump()), signing_key=v.signing_key(),
-            heartbeat_timeout_s=v.heartbeat_timeout_s, link_timeout_s=v.link_timeout_s,
-        )  # fmt: skip
+        factory = make_vehicle_factory(cfg)  # reads the signing key: its errors are a FAIL too
+        assert factory is not None
+        veh = factory(None)
         try:
             info = veh.start()
         finally:
