@@ -75,6 +75,15 @@ def _advance(clock: Clock, ground: GroundStation, agents: dict[str, Agent], unti
         ground.tick()
 
 
+def _advance_to_drop(
+    clock: Clock, ground: GroundStation, agents: dict[str, Agent], a: Agent, step: int
+) -> None:
+    """Advance in quarter steps until ``a`` has dropped in ``step`` (at most 6 s of wall time)."""
+    end = clock.t + 6.0
+    while a.done_step < step and clock.t < end:
+        _advance(clock, ground, agents, clock.t + 0.25)
+
+
 def test_agents_plan_the_same_joint_plan_and_everything_lands_once(
     tmp_path: Path, database: Path, world: World
 ) -> None:
@@ -107,9 +116,7 @@ def test_after_the_last_drop_the_uav_flies_a_coverage_tour_home(
     clock = Clock()
     _bus, _store, ground, agents = _mission(tmp_path, database, clock, ["uav1"], world)
     a = agents["uav1"]
-    end = clock.t + 6.0
-    while a.done_step < 3 and clock.t < end:  # to the last drop
-        _advance(clock, ground, agents, clock.t + 0.25)
+    _advance_to_drop(clock, ground, agents, a, 3)  # to the last drop
     assert a.done_step == 3 and a.home == "flying" and not a.finished()
     _advance(clock, ground, agents, clock.t + 4.0)
     assert a.home == "home" and a.finished()
@@ -158,9 +165,7 @@ def test_an_agent_behind_when_the_mission_ends_skips_the_rest_and_finishes(
     clock = Clock()
     _bus, store, ground, agents = _mission(tmp_path, database, clock, ["uav1"], world)
     a = agents["uav1"]
-    end = clock.t + 6.0
-    while a.done_step < 1 and clock.t < end:
-        _advance(clock, ground, agents, clock.t + 0.25)
+    _advance_to_drop(clock, ground, agents, a, 1)
     while a.leg is not None:  # step 1 dropped, step 2 not begun
         _advance(clock, ground, agents, clock.t + 0.05)
     clock.t += 3.0  # stalled (a compile, a swap storm) past the mission's last step
