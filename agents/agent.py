@@ -38,6 +38,16 @@ Store-and-forward
     crash: an agent restarted with the same id resumes at the next step and
     re-sends what was not acknowledged.
 
+The operator's commands
+    :class:`~swarm.messages.OperatorCommand` on ``ground/command`` (the
+    dashboard's controls): ``hold`` stops the vehicle where it is and starts
+    no step until ``resume`` (the steps that pass are listed as skipped;
+    drifters already dropped are still read and delivered); ``recall`` flies
+    straight home and ends the mission. Each command id is applied once; the
+    command in force is in every :class:`~swarm.messages.AgentState` and in
+    the progress file, so a restarted agent keeps it. Peers leave a held or
+    recalled agent out of the team.
+
 Without the ground
     The agent keeps planning on its latest estimate and database; its
     measurements wait in the outbox, and reach the ground through a peer
@@ -67,6 +77,7 @@ from swarm.bus.keys import (
     ack_key,
     agents_selector,
     clock_key,
+    command_key,
     database_key,
     drop_key,
     estimate_key,
@@ -85,6 +96,7 @@ from swarm.messages import (
     Measurement,
     Message,
     MissionClock,
+    OperatorCommand,
     PlanIntent,
     decode,
     encode,
@@ -240,6 +252,12 @@ class Agent:
         self.skew: dict[str, float] = {}
         #: (step, team, joint plan (j, h, 2)) of every step flown by this process
         self.plans: list[tuple[int, list[str], NDArray[np.int64]]] = []
+        #: the operator's command in force ("hold" or "recall"), None for none
+        self.command: str | None = None
+        self._commands_seen: list[str] = []
+        self._command_inbox: list[OperatorCommand] = []
+        #: (mission s, action, command id, operator) of every command applied
+        self.command_log: list[tuple[float, str, str, str]] = []
         self._load_progress()
 
     # ------------------------------------------------------------------ persistence
@@ -257,6 +275,9 @@ class Agent:
                     (int(st), decode(bytes.fromhex(hx), DropEvent), float(t1))
                     for st, hx, t1 in d.get("pending", [])
                 ]
+                cmd = d.get("command")
+                self.command = None if cmd is None else str(cmd)
+                self._commands_seen = [str(c) for c in d.get("commands_seen", [])]
             except (ValueError, KeyError, TypeError, SwarmError) as exc:
                 raise InputError(f"{p}: not an agent progress file ({exc})") from exc
 
@@ -265,8 +286,11 @@ class Agent:
         tmp = p.with_suffix(".tmp")
         pending = [[st, encode(d).hex(), t1] for st, d, t1 in self.pending]
         tmp.write_text(
-            json.dumps({"done_step": self.done_step, "cell": list(self.cell), "pending": pending})
-        )
+            json.dumps({
+                "done_step": self.done_step, "cell": list(self.cell), "pending": pending,
+                "command": self.command, "commands_seen": self._commands_seen[-256:],
+            })
+        )  # fmt: skip
         with open(tmp, "rb") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, p)
@@ -283,6 +307,7 @@ class Agent:
             sub(agents_selector(m, "state"), self._on_state, reliable=False),
             sub(agents_selector(m, "drop"), self._on_drop),
             sub(clock_key(m), self._on_clock),
+            sub(command_key(m), self._on_command),
         ]
         self.outbox.retry_now()
 
@@ -355,6 +380,91 @@ class Agent:
             self.id, msg.src, cfg.time_scale, msg.time_scale, before, self.mission_time(now),
         )  # fmt: skip
 
+    def _on_command(self, key: str, msg: Message) -> None:
+        """Queue an operator's command for the loop (applied in :meth:`tick`)."""
+        if isinstance(msg, OperatorCommand) and (not msg.agents or self.id in msg.agents):
+            with self._lock:
+                self._command_inbox.append(msg)
+
+    def _apply_commands(self) -> None:
+        with self._lock:
+            inbox, self._command_inbox = self._command_inbox, []
+        for cmd in inbox:
+            if cmd.command_id in self._commands_seen:
+                continue  # a re-sent command (the reliable cache) is applied once
+            self._commands_seen.append(cmd.command_id)
+            self.command_log.append(
+                (round(self.mission_time(), 1), cmd.action, cmd.command_id, cmd.operator)
+            )
+            before = self.command
+            if self.command == "recall":
+                log.warning("agent %s: %s from %s ignored: recalled already",
+                            self.id, cmd.action, cmd.operator)  # fmt: skip
+                self._save_progress()
+                continue
+            self.command = None if cmd.action == "resume" else cmd.action
+            log.warning("agent %s: operator %s: %s (command %s; was %s)", self.id, cmd.operator,
+                        cmd.action, cmd.command_id, before or "flying")  # fmt: skip
+            if cmd.action == "resume" and before == "hold":
+                missed = list(range(self.done_step + 1, min(self.mission_step(), self.cfg.steps)))
+                if missed:
+                    self.skipped_steps += missed
+                    self.done_step = missed[-1]
+                    log.warning("agent %s: steps %s not flown: held by the operator",
+                                self.id, missed)  # fmt: skip
+            if cmd.action in ("hold", "recall"):
+                self._abandon_leg(cmd.action)
+                if cmd.action == "recall":
+                    self._recall()
+                else:
+                    self._hold_here()
+            self._save_progress()
+
+    def _abandon_leg(self, why: str) -> None:
+        """Give up the step being flown (no drop: it is listed as skipped)."""
+        if self.leg is None:
+            return
+        log.warning("agent %s: step %d not dropped: %s", self.id, self.leg.step, why)
+        self.skipped_steps.append(self.leg.step)
+        self.done_step = self.leg.step
+        self.leg = None
+
+    def _here(self) -> tuple[float, float]:
+        hx, hy = self._spacing()
+        v = self.vehicle_status
+        if v is None:
+            return ((self.cell[1] + 0.5) * hx, (self.cell[0] + 0.5) * hy)
+        return (v.x_m, v.y_m)
+
+    def _hold_here(self) -> None:
+        if self.vehicle is None or not self._vehicle_started:
+            return
+        try:
+            self.vehicle.fly_route([self._here()], self.cfg.alt_m)
+            self.vehicle_status = None
+        except VehicleError as exc:
+            log.error("agent %s: the vehicle refused to hold: %s", self.id, exc)
+
+    def _recall(self) -> None:
+        """Leave the remaining steps and fly straight home (the start cell)."""
+        rest = list(range(self.done_step + 1, self.cfg.steps))
+        if rest:
+            self.skipped_steps += rest
+            log.warning("agent %s: recalled: steps %s not flown", self.id, rest)
+        self.done_step = max(self.done_step, self.cfg.steps - 1)
+        hx, hy = self._spacing()
+        home = ((self.cfg.start_cell[1] + 0.5) * hx, (self.cfg.start_cell[0] + 0.5) * hy)
+        self.home = "none"
+        if self.vehicle is None or not self._vehicle_started or self.db is None:
+            return
+        try:
+            self.vehicle.fly_route([home], self.cfg.alt_m)
+        except VehicleError as exc:
+            log.error("agent %s: the vehicle refused to fly home: %s", self.id, exc)
+            return
+        self.vehicle_status = None
+        self.home = "flying"
+
     def _on_announce(self, key: str, msg: Message) -> None:
         if not isinstance(msg, DatabaseAnnounce) or msg.sha256 == self.db_sha:
             return
@@ -409,6 +519,8 @@ class Agent:
         """Publish state when due, re-send due events, start, fly and finish steps."""
         now = self.clock()
         self._poll_vehicle()
+        if self._command_inbox:
+            self._apply_commands()
         if now - self._last_state >= 1.0 / self.cfg.state_hz:
             self._last_state = now
             self.publish_state()
@@ -424,6 +536,9 @@ class Agent:
             st = self.vehicle_status
             if (st is not None and st.arrived) or self.mission_time(now) >= self.leg.drop_by_s:
                 self._drop(now)
+        if self.command == "hold":
+            self._read_drifters(now)  # held: no step starts, what was dropped is still read
+            return
         if self.leg is None and self.done_step < s < self.cfg.steps and not listening:
             if s > self.done_step + 1 and self.done_step >= 0:
                 missed = list(range(self.done_step + 1, s))
@@ -479,6 +594,14 @@ class Agent:
         mode = "idle" if self.done_step < 0 and self.leg is None else "measure"
         if self.leg is not None:
             mode = "transit"
+        if self.command == "hold":
+            mode = "hold"
+        elif self.home == "flying":
+            mode = "rtl"
+        elif self.home == "home" or (self.command == "recall" and self.finished()):
+            mode = "landed"
+        elif self.command == "recall":
+            mode = "rtl"
         st = AgentState(
             src=self.id, seq=self._seq(), time=self.clock(), mission=self.mission,
             agent=self.id, x_m=x, y_m=y, alt_m=0.0 if v is None else v.alt_m,
@@ -487,8 +610,23 @@ class Agent:
             mode=mode, link=link,
             estimate_version=self.estimate.version if self.estimate else 0,
             queue_depth=self.outbox.depth(), plan_step=max(self.done_step, 0),
+            relay=self.relay() if link == "relayed" else None, command=self.command,
         )  # fmt: skip
         self.t.publish(state_key(self.mission, self.id), st)
+
+    def relay(self) -> str | None:
+        """The peer this agent reaches the ground through: one it has a direct link to that
+        says its own ground link is direct (the first by id); None if none is known."""
+        now = self.clock()
+        with self._lock:
+            peers = [
+                a for a, (st, at) in self.peers.items()
+                if st.link == "direct" and now - at <= self.cfg.peer_timeout_s
+            ]  # fmt: skip
+        for a in sorted(peers):
+            if self.t.link_state(a) == "direct":
+                return a
+        return None
 
     def _spacing(self) -> tuple[float, float]:
         if self.db is None:
@@ -497,10 +635,14 @@ class Agent:
 
     # ------------------------------------------------------------------ planning
     def team(self) -> list[str]:
-        """Ids planned together: this agent and every peer heard within the timeout."""
+        """Ids planned together: this agent and every peer heard within the timeout that no
+        operator's command holds or recalled."""
         now = self.clock()
         with self._lock:
-            live = [a for a, (_, at) in self.peers.items() if now - at <= self.cfg.peer_timeout_s]
+            live = [
+                a for a, (st, at) in self.peers.items()
+                if now - at <= self.cfg.peer_timeout_s and st.command is None
+            ]  # fmt: skip
         return sorted({self.id, *live})
 
     def _position(self, agent: str, t: int) -> tuple[int, int]:
@@ -670,6 +812,7 @@ class Agent:
         """Plan step ``step``, announce the intent and send the vehicle to the drop cell."""
         cell, team, cells = self.plan(step)
         t = self.cfg.first_step + step
+        route = self._plan_leg(step, t, cell) if self.db is not None else []
         now = self.clock()
         intent = PlanIntent(
             src=self.id, seq=self._seq(), time=now, mission=self.mission, agent=self.id,
@@ -680,10 +823,10 @@ class Agent:
                 + (step + np.arange(cells.shape[1])) * self.cfg.step_s / self.cfg.time_scale,
                 dtype=np.float64,
             ),
+            route=np.asarray(route, dtype=np.float32).reshape(-1, 2) if route else None,
         )  # fmt: skip
         self.t.publish(plan_key(self.mission, self.id), intent)
         self.plans.append((step, team, np.asarray(cells).copy()))
-        route = self._plan_leg(step, t, cell) if self.db is not None else []
         step_end = (step + 1) * self.cfg.step_s
         self.leg = _Leg(step, t, cell, drop_by_s=step_end - self.cfg.read_window_s - 1.0)
         if route and self.db is not None:

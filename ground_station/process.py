@@ -39,6 +39,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--order", type=int, default=2)
     p.add_argument("--estimate-period", type=float, default=1.0, help="s between estimates")
     p.add_argument("--duration", type=float, default=0.0, help="exit after this many s (0: run)")
+    p.add_argument(
+        "--dashboard", default="127.0.0.1:8080", metavar="HOST:PORT",
+        help="where the web dashboard listens (port 0: any free one; 'off': none)",
+    )  # fmt: skip
+    p.add_argument(
+        "--operator-token-file", default=None, metavar="FILE",
+        help="file holding the operator token that enables the dashboard's controls (or set "
+        "FLOODSWARM_OPERATOR_TOKEN); without one the dashboard is read-only",
+    )  # fmt: skip
+    p.add_argument("--push-hz", type=float, default=4.0, help="dashboard updates per second")
+    p.add_argument(
+        "--sim-truth", default=None, metavar="XI,...",
+        help="simulation only: the hidden parameters (prior SDs), drawn on the dashboard, "
+        "never used by the estimator",
+    )  # fmt: skip
     p.add_argument("--json", action="store_true", help="print one JSON summary on exit")
 
 
@@ -56,6 +71,45 @@ def ensure_database(
             progress=progress,
         )  # fmt: skip
     return path
+
+
+def operator_token(path: str | None) -> str | None:
+    """The operator token: from ``path``, else ``$FLOODSWARM_OPERATOR_TOKEN``, else None."""
+    import os
+
+    if path:
+        try:
+            token = Path(path).read_text(encoding="utf-8").strip()
+        except OSError as exc:
+            raise InputError(f"--operator-token-file {path}: {exc.strerror or exc}") from None
+        if not token:
+            raise InputError(f"--operator-token-file {path}: the file is empty")
+        return token
+    return os.environ.get("FLOODSWARM_OPERATOR_TOKEN") or None
+
+
+def dashboard_config(args: argparse.Namespace, data: Path) -> Any:
+    """The :class:`DashboardConfig` of the flags, None for ``--dashboard off``."""
+    from ground_station.dashboard import DashboardConfig, parse_listen
+    from ground_station.dashboard import audit_path as audit
+
+    if str(args.dashboard).lower() in ("off", "none", ""):
+        return None
+    host, port = parse_listen(args.dashboard)
+    cfg = DashboardConfig(host=host, port=port, push_hz=args.push_hz,
+                          token=operator_token(args.operator_token_file), audit_path=audit(data))  # fmt: skip
+    cfg.check()
+    return cfg
+
+
+def parse_truth(text: str | None) -> list[float] | None:
+    """``--sim-truth`` as floats."""
+    if text is None:
+        return None
+    try:
+        return [float(v) for v in text.split(",")]
+    except ValueError:
+        raise InputError(f"--sim-truth {text!r}: expected numbers separated by commas") from None
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
@@ -77,6 +131,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     )
     if not db_path.exists():
         raise InputError(f"--database {db_path}: no such file")
+    dash_cfg = dashboard_config(args, data)
+    truth = parse_truth(args.sim_truth)
     stop = threading.Event()
 
     def _stop(signum: int, _frame: object) -> None:
@@ -101,6 +157,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 scenario=load_scenario(args.scenario),
             )
             ground.start()
+            dash = None
+            if dash_cfg is not None:
+                from ground_station.dashboard import start_dashboard
+
+                dash = start_dashboard(
+                    node, ground, dash_cfg, bed=ground.scenario.terrain.z, truth=truth, store=store
+                )
+                print(f"ground {args.id}: dashboard {dash.url}"
+                      f" (controls {'on' if dash.controls else 'off: read-only'})", flush=True)  # fmt: skip
             node.announce()  # subscriptions and queryables first, then the liveliness token
             print(
                 f"ground {args.id}: ready on {', '.join(cfg.listen) or '(no listen)'}", flush=True
@@ -110,6 +175,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 if args.duration and time.time() - t0 >= args.duration:
                     break
             ground.tick()
+            if dash is not None:
+                dash.close()
             ground.close()
             counts = store.counts(args.mission)
             summary = {
@@ -137,6 +204,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                     m.message.measurement_id for m in store.measurements(args.mission)
                 ),
                 "seconds": time.time() - t0,
+                "dashboard": None
+                if dash is None
+                else {
+                    "url": dash.url,
+                    "commands_accepted": dash.commands_accepted,
+                    "commands_refused": dash.commands_refused,
+                },
             }
     finally:
         store.close()

@@ -133,6 +133,8 @@ class GroundStation:
         #: one entry per published estimate: version, time, measurements, xi, bounds, criterion
         self.history: list[dict[str, Any]] = []
         self._subs: list[Subscription] = []
+        #: called with (estimate, criterion or None) after each estimate is published
+        self.listeners: list[Callable[[FloodEstimate, float | None], None]] = []
         self._depth_pce = self.db.pce("depth") if "depth" in self.db.coef else None
 
     # ------------------------------------------------------------------ lifecycle
@@ -338,6 +340,11 @@ class GroundStation:
             }
         )
         self.transport.publish_reliable(estimate_key(self.mission), msg)
+        for listener in self.listeners:
+            try:
+                listener(msg, crit)
+            except Exception:  # a listener (the dashboard) must not stop the estimates
+                log.exception("ground: estimate listener %r raised", listener)
         log.info(
             "ground: estimate v%d from %d measurements: xi = %s",
             self.version,

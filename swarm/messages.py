@@ -69,6 +69,7 @@ from swarm.errors import InputError, SwarmError
 __all__ = [
     "ACK_KINDS",
     "AGENT_MODES",
+    "COMMAND_ACTIONS",
     "DECODE_REASONS",
     "EVENT_ID_PATTERN",
     "ID_PATTERN",
@@ -92,6 +93,7 @@ __all__ = [
     "Message",
     "MessageError",
     "MissionClock",
+    "OperatorCommand",
     "Payload",
     "PlanIntent",
     "decode",
@@ -128,6 +130,8 @@ AGENT_MODES = frozenset(
 )
 #: Ground-link states of :attr:`AgentState.link`.
 LINK_STATES = frozenset({"direct", "relayed", "lost"})
+#: Actions of an :class:`OperatorCommand`: hold where you are, go on, fly home and end.
+COMMAND_ACTIONS = frozenset({"hold", "resume", "recall"})
 #: Kinds of acknowledged events (:attr:`Ack.kind`).
 ACK_KINDS = frozenset({"drop", "measurement"})
 #: Reason codes of :class:`DecodeError` and :class:`MessageError`.
@@ -693,6 +697,13 @@ class AgentState(Message):
         Planning epoch the agent is executing, >= 0.
     lat_deg, lon_deg : float or None
         WGS 84 position, degrees, when known.
+    relay : str or None
+        With ``link == "relayed"``: the peer the agent reaches the ground
+        through (a peer it holds a direct link to that reports a direct ground
+        link), when it knows one.
+    command : str or None
+        The operator's last command in force (:data:`COMMAND_ACTIONS`), None
+        for none.
     """
 
     TAG: ClassVar[str] = "agent_state"
@@ -712,6 +723,8 @@ class AgentState(Message):
         "plan_step": _STEP,
         "lat_deg": _Optional(_Float(-90.0, 90.0)),
         "lon_deg": _Optional(_Float(-180.0, 180.0)),
+        "relay": _Optional(_ID),
+        "command": _Optional(_Str(choices=COMMAND_ACTIONS)),
     }
 
     agent: str
@@ -728,6 +741,8 @@ class AgentState(Message):
     plan_step: int
     lat_deg: float | None = None
     lon_deg: float | None = None
+    relay: str | None = None
+    command: str | None = None
 
 
 @_register
@@ -748,11 +763,14 @@ class PlanIntent(Message):
         ``h <= 1024``; any integer dtype, values in [0, 2**31).
     drop_times : ndarray, float64 (h,)
         Planned drop times, unix seconds.
+    route : ndarray, float32 or float64 (n, 2), or None
+        The leg to the first drop as the vehicle flies it: waypoints (x, y)
+        in the local frame, m, ``n <= 4096``; None when not known.
     """
 
     TAG: ClassVar[str] = "plan_intent"
-    MAX_BYTES: ClassVar[int] = 64 * 1024
-    DIM_MAX: ClassVar[Mapping[str, int]] = {"h": 1024}
+    MAX_BYTES: ClassVar[int] = 128 * 1024
+    DIM_MAX: ClassVar[Mapping[str, int]] = {"h": 1024, "n": 4096}
     _FIELDS: ClassVar[dict[str, _Rule]] = {
         "agent": _ID,
         "estimate_version": _COUNT,
@@ -764,6 +782,7 @@ class PlanIntent(Message):
             hi=2**31 - 1,
         ),
         "drop_times": _Array(("float64",), ("h",), finite=True, lo=0.0),
+        "route": _Optional(_Array(("float32", "float64"), ("n", 2), finite=True)),
     }
 
     agent: str
@@ -771,6 +790,7 @@ class PlanIntent(Message):
     first_step: int
     cells: NDArray[np.integer[Any]]
     drop_times: NDArray[np.float64]
+    route: NDArray[np.floating[Any]] | None = None
 
 
 @_register
@@ -902,6 +922,40 @@ class Ack(Message):
     agent: str
     kind: str
     ids: tuple[str, ...]
+
+
+@_register
+@dataclass(frozen=True, kw_only=True, eq=False)
+class OperatorCommand(Message):
+    """An operator's order to the agents, on ``ground/command`` (from the dashboard).
+
+    Attributes
+    ----------
+    command_id : str
+        Unique id of the command (an agent applies each id once).
+    action : str
+        One of :data:`COMMAND_ACTIONS`: ``"hold"`` (stop where you are, drop
+        nothing until ``"resume"``), ``"resume"`` or ``"recall"`` (fly home and
+        end the mission).
+    agents : tuple of str
+        The agents it is for, 0 to 256 ids; empty: every agent.
+    operator : str
+        Who gave it, as the dashboard logged it (free text, <= 64 characters).
+    """
+
+    TAG: ClassVar[str] = "operator_command"
+    MAX_BYTES: ClassVar[int] = 16 * 1024
+    _FIELDS: ClassVar[dict[str, _Rule]] = {
+        "command_id": _EVENT_ID,
+        "action": _Str(choices=COMMAND_ACTIONS),
+        "agents": _Tuple(_ID, min_len=0, max_len=256, unique=True),
+        "operator": _Str(max_len=64),
+    }
+
+    command_id: str
+    action: str
+    agents: tuple[str, ...]
+    operator: str
 
 
 @_register

@@ -83,6 +83,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mission", default="sim")
     p.add_argument("--out", default="out/sim", help="report, picture, logs, stores")
     p.add_argument("--startup", type=float, default=10.0, help="s from launch to step 0")
+    p.add_argument(
+        "--dashboard", default="127.0.0.1:8080", metavar="HOST:PORT",
+        help="the ground's web dashboard (default: port 8080, or a free one when it is taken; "
+        "'off': none)",
+    )  # fmt: skip
+    p.add_argument("--linger", type=float, default=0.0, metavar="S",
+                   help="keep the ground and its dashboard up S seconds after the mission")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print one JSON report on stdout")
     p.add_argument("--no-progress", action="store_true")
 
@@ -278,6 +285,30 @@ def _say(progress: bool, text: str) -> None:
         tqdm.write(text, file=sys.stderr)
 
 
+def _dashboard_address(text: str) -> str:
+    """``--dashboard`` for the ground: the default port when free, else any free port."""
+    if text.lower() in ("off", "none", ""):
+        return "off"
+    from ground_station.dashboard import parse_listen
+
+    host, port = parse_listen(text)
+    if text != "127.0.0.1:8080":
+        return f"{host}:{port}"  # asked for: the ground fails loudly when it is taken
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sk:
+        try:
+            sk.bind((host, port))
+        except OSError:
+            return f"{host}:0"
+    return f"{host}:{port}"
+
+
+def _dashboard_url(out_file: Path) -> str | None:
+    for line in out_file.read_text(errors="replace").splitlines():
+        if ": dashboard http" in line:
+            return line.split(": dashboard ", 1)[1].split(" ", 1)[0]
+    return None
+
+
 def _stop_all(procs: dict[str, tuple[subprocess.Popen[bytes], Path]], names: list[str]) -> None:
     for n in names:
         p = procs.get(n)
@@ -338,7 +369,16 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     ports = _free_ports(args.agents + 2)
     g_port, w_port, a_ports = ports[0], ports[1], ports[2:]
     py = [sys.executable, "-m", "swarm.cli"]
+    dash_at = _dashboard_address(args.dashboard)
+    token_file = out / "operator-token"
+    if dash_at != "off" and not token_file.exists():
+        import secrets
+
+        token_file.touch(mode=0o600)
+        token_file.write_text(secrets.token_urlsafe(18) + "\n")
+    truth = hidden_parameters(args.truth_seed, len(scenario.priors))
     procs: dict[str, tuple[subprocess.Popen[bytes], Path]] = {}
+    dash_url: str | None = None
     proxies: dict[str, Any] = {}
     monitor: _Monitor | None = None
     t0 = time.time()
@@ -348,10 +388,16 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         procs["ground"] = _spawn(
             [*py, "ground", "--mission", args.mission, "--listen", f"tcp/127.0.0.1:{g_port}",
              "--data-dir", str(out / "ground"), "--database", str(db_path),
-             "--scenario", args.scenario, "--estimate-period", "0.2", "--json"],
+             "--scenario", args.scenario, "--estimate-period", "0.2",
+             "--dashboard", dash_at, "--operator-token-file", str(token_file),
+             "--sim-truth=" + ",".join(f"{v:.6g}" for v in truth), "--json"],
             logs, "ground",
         )  # fmt: skip
         _wait_for(procs["ground"][1], "ready", procs["ground"][0], 120.0)
+        dash_url = _dashboard_url(procs["ground"][1]) if dash_at != "off" else None
+        if dash_url is not None:
+            print(f"swarm sim: dashboard {dash_url} (operator token in {token_file})",
+                  file=sys.stderr, flush=True)  # fmt: skip
         procs["world"] = _spawn(
             [*py, "world", "--mission", args.mission, "--listen", f"tcp/127.0.0.1:{w_port}",
              "--connect", f"tcp/127.0.0.1:{g_port}", "--scenario", args.scenario,
@@ -431,6 +477,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         for a in ids:
             if procs[a][0].poll() is None:
                 raise SimError(f"{a} did not finish in time (see {logs / (a + '.log')})")
+        if args.linger > 0 and dash_url is not None:
+            _say(True, f"swarm sim: mission over; the dashboard stays up {args.linger:g} s")
+            time.sleep(args.linger)
     finally:
         if monitor is not None:
             monitor.close()

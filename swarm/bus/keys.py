@@ -6,6 +6,7 @@
     swarm/<mission>/ground/pce                   DatabaseAnnounce   ground -> agents
     swarm/<mission>/ground/pce/<sha256>/<index>  DatabaseChunk      queryable on the ground
     swarm/<mission>/ground/ack/<agent>           Ack                ground -> one agent
+    swarm/<mission>/ground/command               OperatorCommand    ground -> agents
     swarm/<mission>/agent/<id>/state             AgentState         agent -> all (>= 2 Hz)
     swarm/<mission>/agent/<id>/plan              PlanIntent         agent -> all
     swarm/<mission>/agent/<id>/drop              DropEvent          agent -> ground
@@ -50,6 +51,7 @@ from swarm.messages import (
     Measurement,
     Message,
     MissionClock,
+    OperatorCommand,
     PlanIntent,
     is_valid_id,
 )
@@ -68,6 +70,7 @@ __all__ = [
     "chunk_key",
     "chunks_selector",
     "clock_key",
+    "command_key",
     "database_key",
     "drifter_key",
     "drifters_selector",
@@ -105,6 +108,7 @@ class Topic(enum.StrEnum):
     DATABASE = "ground/pce"
     CHUNK = "ground/pce/<sha256>/<index>"
     ACK = "ground/ack/<agent>"
+    COMMAND = "ground/command"
     STATE = "agent/<id>/state"
     PLAN = "agent/<id>/plan"
     DROP = "agent/<id>/drop"
@@ -120,6 +124,7 @@ _CARRIES: dict[Topic, type[Message] | None] = {
     Topic.DATABASE: DatabaseAnnounce,
     Topic.CHUNK: DatabaseChunk,
     Topic.ACK: Ack,
+    Topic.COMMAND: OperatorCommand,
     Topic.STATE: AgentState,
     Topic.PLAN: PlanIntent,
     Topic.DROP: DropEvent,
@@ -134,6 +139,7 @@ _PARTS: dict[Topic, frozenset[str]] = {
     Topic.DATABASE: frozenset(),
     Topic.CHUNK: frozenset({"sha256", "index"}),
     Topic.ACK: frozenset({"node"}),
+    Topic.COMMAND: frozenset(),
     Topic.STATE: frozenset({"node"}),
     Topic.PLAN: frozenset({"node"}),
     Topic.DROP: frozenset({"node"}),
@@ -245,6 +251,8 @@ class Key:
             return alive_key(m, _need(self.role, "role"), _need(self.node, "node"), self.zid)
         if t is Topic.CLOCK:
             return clock_key(m)
+        if t is Topic.COMMAND:
+            return command_key(m)
         if t is Topic.DRIFTER:
             return drifter_key(m, _need(self.node, "node"), _need(self.index, "index"))
         return agent_key(m, _need(self.node, "node"), t)
@@ -261,6 +269,11 @@ class Key:
 def estimate_key(mission: str) -> str:
     """``swarm/<mission>/ground/estimate``: the flood estimate (:class:`FloodEstimate`)."""
     return f"{_base(mission)}/ground/estimate"
+
+
+def command_key(mission: str) -> str:
+    """``swarm/<mission>/ground/command``: the operator's commands (:class:`OperatorCommand`)."""
+    return f"{_base(mission)}/ground/command"
 
 
 def database_key(mission: str) -> str:
@@ -409,6 +422,8 @@ def parse_key(key: str) -> Key:
             return Key(mission, Topic.ESTIMATE)
         if rest == ["ground", "pce"]:
             return Key(mission, Topic.DATABASE)
+        if rest == ["ground", "command"]:
+            return Key(mission, Topic.COMMAND)
         if len(rest) == 4 and rest[1] == "pce":
             if _INDEX_RE.fullmatch(rest[3]) is None:
                 raise KeyExprError(f"key {key!r}: chunk index {rest[3]!r} is not a decimal integer")

@@ -36,6 +36,7 @@ from swarm.messages import (
     Message,
     MessageError,
     MissionClock,
+    OperatorCommand,
     PlanIntent,
     decode,
     encode,
@@ -63,6 +64,8 @@ def agent_state(**kw: Any) -> AgentState:
         "plan_step": 4,
         "lat_deg": 34.25,
         "lon_deg": -77.9,
+        "relay": "uav-2",
+        "command": "hold",
     }
     return AgentState(**{**fields, **kw})
 
@@ -75,6 +78,7 @@ def plan_intent(**kw: Any) -> PlanIntent:
         "first_step": 5,
         "cells": np.array([[1, 2], [3, 4], [10, 0]], dtype=np.int32),
         "drop_times": np.array([1.7e9, 1.7e9 + 90, 1.7e9 + 180]),
+        "route": np.array([[10.0, 20.0], [35.5, 42.0], [80.0, 41.0]], dtype=np.float32),
     }
     return PlanIntent(**{**fields, **kw})
 
@@ -185,7 +189,15 @@ def fix(**kw: Any) -> DrifterFix:
     return DrifterFix(**{**fields, **kw})
 
 
+def command(**kw: Any) -> OperatorCommand:
+    fields: dict[str, Any] = {
+        **HDR, "command_id": "op-1", "action": "recall", "agents": ("uav-1",), "operator": "jo",
+    }  # fmt: skip
+    return OperatorCommand(**{**fields, **kw})
+
+
 FACTORIES: dict[type[Message], Callable[..., Message]] = {
+    OperatorCommand: command,
     AgentState: agent_state,
     PlanIntent: plan_intent,
     DropEvent: drop_event,
@@ -201,7 +213,18 @@ FACTORIES: dict[type[Message], Callable[..., Message]] = {
 #: Extra variants: optional fields absent, other accepted dtypes, empty arrays.
 VARIANTS: list[Message] = [
     *(f() for f in FACTORIES.values()),
-    agent_state(lat_deg=None, lon_deg=None, mode="landed", link="lost", battery=0, seq=0),
+    agent_state(
+        lat_deg=None,
+        lon_deg=None,
+        mode="landed",
+        link="lost",
+        battery=0,
+        seq=0,
+        relay=None,
+        command=None,
+    ),
+    plan_intent(route=None),
+    command(agents=(), action="hold"),
     plan_intent(cells=np.zeros((0, 2), dtype=np.int64), drop_times=np.zeros(0, dtype=np.float64)),
     plan_intent(cells=np.array([[0, 1]], dtype=np.uint8), drop_times=np.array([1.0])),
     estimate(physical_mean=None, physical_std=None),

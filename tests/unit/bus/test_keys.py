@@ -21,6 +21,7 @@ from swarm.bus import (
     chunk_key,
     chunks_selector,
     clock_key,
+    command_key,
     database_key,
     drifter_key,
     drop_key,
@@ -44,6 +45,7 @@ from swarm.messages import (
     FloodEstimate,
     Measurement,
     MissionClock,
+    OperatorCommand,
     PlanIntent,
 )
 
@@ -85,6 +87,7 @@ CASES: list[tuple[str, str, Topic, dict[str, Any], type | None]] = [
         None,
     ),
     (clock_key("m1"), "swarm/m1/clock", Topic.CLOCK, {}, MissionClock),
+    (command_key("m1"), "swarm/m1/ground/command", Topic.COMMAND, {}, OperatorCommand),
     (
         drifter_key("m1", "uav1-s0", 90000),
         "swarm/m1/world/drifter/uav1-s0/90000",
@@ -268,6 +271,7 @@ def test_round_trip_of_any_ids(
         Topic.CHUNK: {"sha256": sha, "index": index},
         Topic.ALIVE: {"role": role, "node": node},
         Topic.CLOCK: {},
+        Topic.COMMAND: {},
         Topic.DRIFTER: {"node": node, "index": index},
     }
     parts = by_topic.get(topic, {"node": node})

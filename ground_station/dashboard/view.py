@@ -1,0 +1,331 @@
+"""What the dashboard shows, kept up to date from the bus: :class:`MissionView`.
+
+The view is fed by the ground process: agents' states, plans, drops and
+measurements from the bus (:meth:`MissionView.attach`), each new estimate from
+:class:`~ground_station.service.GroundStation` (:meth:`MissionView.on_estimate`),
+and the mission clock. It keeps
+
+- per agent: the last :class:`~swarm.messages.AgentState`, when it came, the
+  ground's own view of the link (direct, relayed, lost), a trail of positions,
+  the last plan (next drop cells and the route of the leg);
+- the drops and the drifters' measured positions (their drift);
+- the history of estimates (each parameter's value and interval against its
+  prior, the paper's uncertainty norm);
+- the operator's commands.
+
+:meth:`MissionView.snapshot` is the whole state as plain JSON data (a page
+that connects); :meth:`MissionView.update` the live part since a cursor (what
+the page gets pushed). Every method is thread-safe: bus handlers, the ground
+loop and the web server call them from their own threads.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from swarm.messages import AgentState, DropEvent, FloodEstimate, Measurement, PlanIntent
+from swarm.pce.database import CoefficientDatabase
+
+__all__ = ["MapInfo", "MissionView"]
+
+log = logging.getLogger(__name__)
+
+#: Positions kept per agent for its trail.
+TRAIL_POINTS = 600
+#: Least distance between two trail points, in cells.
+TRAIL_SPACING_CELLS = 0.15
+
+
+@dataclass(frozen=True)
+class MapInfo:
+    """The map frame the page draws in.
+
+    Attributes
+    ----------
+    ny, nx : int
+        Grid rows and columns.
+    dx_m, dy_m : float
+        Cell sizes, m (positive).
+    crs : str
+        The grid's CRS.
+    corners_lonlat : list of (lon, lat)
+        WGS84 of the local points (0, 0), (W, 0), (0, H), (W, H) with W, H
+        the map's width and height in m; the page interpolates between them for
+        its lon/lat readout (exact for an affine map, well under a metre off
+        over a few km of UTM). Empty when the CRS has no transform to WGS84.
+    """
+
+    ny: int
+    nx: int
+    dx_m: float
+    dy_m: float
+    crs: str
+    corners_lonlat: list[tuple[float, float]] = field(default_factory=list)
+
+    @classmethod
+    def of(cls, db: CoefficientDatabase) -> MapInfo:
+        g = db.grid
+        w, h = g.nx * abs(g.dx_m), g.ny * abs(g.dy_m)
+        corners: list[tuple[float, float]] = []
+        try:
+            lon, lat = g.to_lonlat([0.0, w, 0.0, w], [0.0, 0.0, h, h])
+            corners = [(float(a), float(b)) for a, b in zip(lon, lat, strict=True)]
+        except Exception as exc:  # an engineering CRS: no lon/lat readout
+            log.info("dashboard: no lon/lat for CRS %r (%s)", g.crs, exc)
+        return cls(g.ny, g.nx, abs(g.dx_m), abs(g.dy_m), g.crs, corners)
+
+    def as_json(self) -> dict[str, Any]:
+        return {
+            "ny": self.ny, "nx": self.nx, "dx_m": self.dx_m, "dy_m": self.dy_m, "crs": self.crs,
+            "width_m": self.nx * self.dx_m, "height_m": self.ny * self.dy_m,
+            "corners_lonlat": [list(c) for c in self.corners_lonlat],
+        }  # fmt: skip
+
+
+@dataclass
+class _AgentView:
+    state: AgentState | None = None
+    received: float = 0.0
+    trail: deque[tuple[float, float]] = field(default_factory=lambda: deque(maxlen=TRAIL_POINTS))
+    plan: PlanIntent | None = None
+    messages: int = 0
+
+
+def _r(v: float, nd: int = 2) -> float:
+    return round(float(v), nd)
+
+
+class MissionView:
+    """The dashboard's picture of the mission (module docstring).
+
+    Parameters
+    ----------
+    db : CoefficientDatabase
+        The mission's PCE database (grid, priors, steps).
+    link_state : callable, optional
+        ``link_state(agent)`` of the ground's bus node: how the ground reaches
+        each agent.
+    truth : sequence of float, optional
+        The hidden parameters (standardised), in simulation only: drawn on the
+        parameter panel, never used by the estimator.
+    clock : callable
+        Unix time.
+    """
+
+    def __init__(
+        self,
+        db: CoefficientDatabase,
+        *,
+        link_state: Callable[[str], str] | None = None,
+        truth: NDArray[np.float64] | list[float] | None = None,
+        clock: Callable[[], float] = time.time,
+        mission: str = "",
+    ) -> None:
+        self.db = db
+        self.map = MapInfo.of(db)
+        self.mission = mission
+        self.clock = clock
+        self._link_state = link_state
+        self._lock = threading.Lock()
+        self._agents: dict[str, _AgentView] = {}
+        self._drops: dict[str, dict[str, Any]] = {}
+        self._drifts: dict[str, dict[str, Any]] = {}
+        self._estimates: list[dict[str, Any]] = []
+        self._commands: list[dict[str, Any]] = []
+        self._events: deque[tuple[int, dict[str, Any]]] = deque(maxlen=5000)
+        self._cursor = 0
+        self.estimate: FloodEstimate | None = None
+        self.estimate_version = 0
+        #: (epoch unix s, time scale, step s, first step, steps) of the mission clock
+        self.clock_info: tuple[float, float, float, int, int] | None = None
+        self.truth = None if truth is None else [float(v) for v in truth]
+        self.bad_messages: Callable[[], dict[str, Any]] | None = None
+        self.counts: Callable[[], dict[str, int]] | None = None
+        self.started = clock()
+
+    # ------------------------------------------------------------------ inputs
+    def _event(self, kind: str, data: dict[str, Any]) -> None:
+        self._cursor += 1
+        self._events.append((self._cursor, {"kind": kind, **data}))
+
+    def on_state(self, msg: AgentState) -> None:
+        """An agent's telemetry."""
+        with self._lock:
+            a = self._agents.setdefault(msg.agent, _AgentView())
+            a.state = msg
+            a.received = self.clock()
+            a.messages += 1
+            gap = TRAIL_SPACING_CELLS * min(self.map.dx_m, self.map.dy_m)
+            if msg.mode == "idle":
+                return  # at its start (and, before it has the database, not yet in metres)
+            if not a.trail or np.hypot(a.trail[-1][0] - msg.x_m, a.trail[-1][1] - msg.y_m) >= gap:
+                a.trail.append((_r(msg.x_m, 1), _r(msg.y_m, 1)))
+
+    def on_plan(self, msg: PlanIntent) -> None:
+        """An agent's next drops and the route of its leg."""
+        with self._lock:
+            a = self._agents.setdefault(msg.agent, _AgentView())
+            a.plan = msg
+            self._event("plan", {"agent": msg.agent, **self._plan_json(msg)})
+
+    def on_drop(self, msg: DropEvent) -> None:
+        """A drifter released (re-sent copies count once)."""
+        with self._lock:
+            if msg.drop_id in self._drops:
+                return
+            d = {"id": msg.drop_id, "agent": msg.agent, "step": msg.step,
+                 "x": _r(msg.x_m, 1), "y": _r(msg.y_m, 1), "cell": list(msg.cell)}  # fmt: skip
+            self._drops[msg.drop_id] = d
+            self._event("drop", d)
+
+    def on_measurement(self, msg: Measurement) -> None:
+        """A drifter read: where it drifted to, at what velocity."""
+        with self._lock:
+            if msg.measurement_id in self._drifts:
+                return
+            drop = self._drops.get(msg.drop_id)
+            d = {
+                "id": msg.measurement_id, "drop": msg.drop_id, "agent": msg.agent,
+                "step": msg.step, "x": _r(msg.x_m, 1), "y": _r(msg.y_m, 1),
+                "vx": _r(msg.velocity[0], 3), "vy": _r(msg.velocity[1], 3),
+                "from": None if drop is None else [drop["x"], drop["y"]],
+            }  # fmt: skip
+            self._drifts[msg.measurement_id] = d
+            self._event("drift", d)
+
+    def on_clock(
+        self, epoch: float, time_scale: float, step_s: float, first: int, steps: int
+    ) -> None:
+        """The mission clock (from the world in simulation)."""
+        with self._lock:
+            self.clock_info = (epoch, time_scale, step_s, first, steps)
+
+    def on_estimate(self, msg: FloodEstimate, criterion: float | None) -> None:
+        """A new estimate of the ground (its history point; the layers read :attr:`estimate`)."""
+        lo = np.asarray(msg.lower, dtype=float)
+        hi = np.asarray(msg.upper, dtype=float)
+        cov = np.asarray(msg.cov, dtype=float)
+        sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        point = {
+            "version": msg.version,
+            "time": _r(msg.time, 3),
+            "mission_s": None,
+            "n": msg.n_measurements,
+            "xi": [_r(v, 4) for v in msg.xi],
+            "sd": [_r(v, 4) for v in sd],
+            "lower": [_r(v, 4) if np.isfinite(v) else None for v in lo],
+            "upper": [_r(v, 4) if np.isfinite(v) else None for v in hi],
+            "criterion": None if criterion is None or not np.isfinite(criterion) else
+            float(f"{criterion:.5g}"),
+        }  # fmt: skip
+        with self._lock:
+            point["mission_s"] = self._mission_s(msg.time)
+            self.estimate = msg
+            self.estimate_version = msg.version
+            self._estimates.append(point)
+            self._event("estimate", point)
+
+    def on_command(self, entry: dict[str, Any]) -> None:
+        """A command an operator gave (already logged and published)."""
+        with self._lock:
+            self._commands.append(entry)
+            self._event("command", entry)
+
+    # ------------------------------------------------------------------ outputs
+    def _mission_s(self, t: float) -> float | None:
+        if self.clock_info is None:
+            return None
+        epoch, scale, *_ = self.clock_info
+        return _r((t - epoch) * scale, 1)
+
+    @staticmethod
+    def _plan_json(p: PlanIntent) -> dict[str, Any]:
+        route = [] if p.route is None else [[_r(x, 1), _r(y, 1)] for x, y in p.route]
+        return {"first_step": p.first_step, "cells": p.cells.tolist(), "route": route}
+
+    def _agent_json(self, name: str, a: _AgentView, now: float) -> dict[str, Any]:
+        st = a.state
+        out: dict[str, Any] = {"id": name, "age_s": _r(now - a.received, 2) if st else None}
+        if st is not None:
+            out.update(
+                x=_r(st.x_m, 1), y=_r(st.y_m, 1), alt=_r(st.alt_m, 1), vx=_r(st.vx_mps, 2),
+                vy=_r(st.vy_mps, 2), battery=_r(st.battery, 3), mode=st.mode, link=st.link,
+                relay=st.relay, estimate_version=st.estimate_version, queue=st.queue_depth,
+                step=st.plan_step, command=st.command, sent=_r(st.time, 3),
+            )  # fmt: skip
+        if self._link_state is not None:
+            try:
+                out["ground_link"] = self._link_state(name)
+            except Exception:  # an id the link monitor refuses: not shown
+                out["ground_link"] = None
+        return out
+
+    def _live(self, now: float) -> dict[str, Any]:
+        mission_s = self._mission_s(now)
+        step = None
+        if self.clock_info is not None and mission_s is not None:
+            step = int(np.floor(mission_s / self.clock_info[2]))
+        return {
+            "now": _r(now, 3),
+            "mission_s": mission_s,
+            "step": step,
+            "estimate_version": self.estimate_version,
+            "agents": [self._agent_json(k, a, now) for k, a in sorted(self._agents.items())],
+            "bad_messages": self.bad_messages() if self.bad_messages is not None else {},
+            "counts": self.counts() if self.counts is not None else {},
+        }
+
+    def snapshot(self) -> dict[str, Any]:
+        """Everything, for a page that connects: map, priors, history, trails, live state."""
+        now = self.clock()
+        with self._lock:
+            pri = [
+                {"name": p.name, "mean": p.mean, "std": p.std, "unit": p.unit}
+                for p in self.db.priors
+            ]
+            return {
+                "mission": self.mission,
+                "cursor": self._cursor,
+                "map": self.map.as_json(),
+                "steps": int(self.db.times_s.size),
+                "clock": None if self.clock_info is None else list(self.clock_info),
+                "params": pri,
+                "truth": self.truth,
+                "estimates": list(self._estimates),
+                "drops": list(self._drops.values()),
+                "drifts": list(self._drifts.values()),
+                "commands": list(self._commands),
+                "trails": {k: list(a.trail) for k, a in self._agents.items()},
+                "plans": {k: self._plan_json(a.plan) for k, a in self._agents.items() if a.plan},
+                "live": self._live(now),
+            }
+
+    def update(self, cursor: int) -> tuple[int, dict[str, Any]]:
+        """(new cursor, the live state and the events after ``cursor``).
+
+        A cursor older than the events kept gets ``"resync": true``: the page
+        then asks for a new :meth:`snapshot`.
+        """
+        now = self.clock()
+        with self._lock:
+            oldest = self._events[0][0] if self._events else self._cursor + 1
+            events = [e for c, e in self._events if c > cursor]
+            resync = cursor < oldest - 1 and cursor < self._cursor
+            return self._cursor, {
+                "cursor": self._cursor, "resync": resync, "events": [] if resync else events,
+                "live": self._live(now),
+            }  # fmt: skip
+
+    def agents(self) -> list[str]:
+        """Ids of the agents heard so far."""
+        with self._lock:
+            return sorted(self._agents)
