@@ -256,6 +256,8 @@ class Agent:
         self.command: str | None = None
         self._commands_seen: list[str] = []
         self._command_inbox: list[OperatorCommand] = []
+        #: every command heard, by id: (action, agents) in the order received
+        self._team_commands: dict[str, tuple[str, tuple[str, ...]]] = {}
         #: (mission s, action, command id, operator) of every command applied
         self.command_log: list[tuple[float, str, str, str]] = []
         self._load_progress()
@@ -381,10 +383,27 @@ class Agent:
         )  # fmt: skip
 
     def _on_command(self, key: str, msg: Message) -> None:
-        """Queue an operator's command for the loop (applied in :meth:`tick`)."""
-        if isinstance(msg, OperatorCommand) and (not msg.agents or self.id in msg.agents):
-            with self._lock:
+        """Queue an operator's command for the loop (applied in :meth:`tick`); note whom it
+        holds or recalls, so that every agent leaves them out of the team at once."""
+        if not isinstance(msg, OperatorCommand):
+            return
+        with self._lock:
+            if msg.command_id in self._team_commands:
+                return
+            self._team_commands[msg.command_id] = (msg.action, msg.agents)
+            if not msg.agents or self.id in msg.agents:
                 self._command_inbox.append(msg)
+
+    def commanded(self, agent: str) -> str | None:
+        """The operator's command in force for ``agent`` as this agent heard them ("hold",
+        "recall" or None), in the order received; a recall is final."""
+        state: str | None = None
+        with self._lock:
+            for action, targets in self._team_commands.values():
+                if (targets and agent not in targets) or state == "recall":
+                    continue
+                state = None if action == "resume" else action
+        return state
 
     def _apply_commands(self) -> None:
         with self._lock:
@@ -639,11 +658,8 @@ class Agent:
         operator's command holds or recalled."""
         now = self.clock()
         with self._lock:
-            live = [
-                a for a, (st, at) in self.peers.items()
-                if now - at <= self.cfg.peer_timeout_s and st.command is None
-            ]  # fmt: skip
-        return sorted({self.id, *live})
+            live = [a for a, (_, at) in self.peers.items() if now - at <= self.cfg.peer_timeout_s]
+        return sorted({self.id, *(a for a in live if self.commanded(a) is None)})
 
     def _position(self, agent: str, t: int) -> tuple[int, int]:
         """Where ``agent`` is when database step ``t`` is planned: its last drop before it."""

@@ -209,9 +209,9 @@ class Dashboard:
                 web.get("/healthz", self._health),
             ]
         )
-        runner = web.AppRunner(app, access_log=None, handle_signals=False)
+        runner = web.AppRunner(app, access_log=None, handle_signals=False, shutdown_timeout=1.0)
         await runner.setup()
-        site = web.TCPSite(runner, self.cfg.host, self.cfg.port, shutdown_timeout=1.0)
+        site = web.TCPSite(runner, self.cfg.host, self.cfg.port)
         await site.start()
         server = getattr(site, "_server", None)
         sockets = getattr(server, "sockets", None) or []

@@ -304,7 +304,7 @@ class MissionView:
                 "drops": list(self._drops.values()),
                 "drifts": list(self._drifts.values()),
                 "commands": list(self._commands),
-                "trails": {k: list(a.trail) for k, a in self._agents.items()},
+                "trails": {k: [list(p) for p in a.trail] for k, a in self._agents.items()},
                 "plans": {k: self._plan_json(a.plan) for k, a in self._agents.items() if a.plan},
                 "live": self._live(now),
             }

@@ -281,3 +281,101 @@ def test_database_fetch_is_retried_until_it_is_served(
     clock.t += 2.5
     agent.tick()
     assert agent.db is not None and agent.db_sha == announce.sha256
+
+
+def _command(ground: GroundStation, action: str, agents: tuple[str, ...], cid: str) -> None:
+    from swarm.bus.keys import command_key
+    from swarm.messages import OperatorCommand
+
+    msg = OperatorCommand(
+        src="ground", seq=ground._seq(), time=ground.clock(), mission=MISSION, command_id=cid,
+        action=action, agents=agents, operator="tester",
+    )  # fmt: skip
+    ground.transport.publish_reliable(command_key(MISSION), msg)
+
+
+def test_hold_stops_the_uav_and_resume_goes_on_peers_plan_around_it(
+    tmp_path: Path, database: Path, world: World
+) -> None:
+    clock = Clock()
+    _bus, store, ground, agents = _mission(tmp_path, database, clock, ["uav1", "uav2"], world)
+    a, b = agents["uav1"], agents["uav2"]
+    _advance_to_drop(clock, ground, agents, a, 0)
+    _command(ground, "hold", ("uav1",), "op-1")
+    _advance(clock, ground, agents, clock.t + 0.5)
+    assert a.command == "hold" and a.leg is None
+    held_at = a.vehicle_status
+    _advance(clock, ground, agents, clock.t + 1.5)  # a whole step passes while held
+    st = a.vehicle_status
+    assert st is not None and held_at is not None and st.arrived
+    assert np.hypot(st.x_m - held_at.x_m, st.y_m - held_at.y_m) < 40.0  # stayed where it was
+    assert a.done_step == 0 and b.done_step >= 1  # it started no step; its peer flew on
+    _command(ground, "hold", ("uav1",), "op-1")  # the same id again: applied once
+    _command(ground, "resume", (), "op-2")  # to all
+    _advance(clock, ground, agents, clock.t + 6.0)
+    assert a.command is None and a.finished() and b.finished()
+    assert a.skipped_steps and a.done_step == 3  # the held steps are listed, the rest flown
+    # the peer left the held UAV out of its team for the steps it planned meanwhile
+    held_steps = set(a.skipped_steps)
+    assert all(team == ["uav2"] for s, team, _ in b.plans if s in held_steps)
+    assert [c[1] for c in a.command_log] == ["hold", "resume"]
+    assert [c[1] for c in b.command_log] == ["resume"]
+    # every drifter dropped was read and delivered, held or not
+    counts = store.counts(MISSION)
+    assert counts.measurements == counts.drops == 8 - len(a.skipped_steps)
+
+
+def test_recall_flies_home_and_ends_the_mission(
+    tmp_path: Path, database: Path, world: World
+) -> None:
+    clock = Clock()
+    _bus, _store, ground, agents = _mission(tmp_path, database, clock, ["uav1"], world)
+    a = agents["uav1"]
+    _advance_to_drop(clock, ground, agents, a, 0)
+    _command(ground, "recall", ("uav1",), "op-9")
+    _advance(clock, ground, agents, clock.t + 0.5)
+    assert a.command == "recall" and a.home in ("flying", "home")
+    assert a.skipped_steps == [1, 2, 3]
+    _command(ground, "resume", ("uav1",), "op-10")  # a recall is final
+    _advance(clock, ground, agents, clock.t + 4.0)
+    assert a.command == "recall" and a.home == "home" and a.finished()
+    st = a.vehicle_status
+    hx, hy = a._spacing()
+    r, c = a.cfg.start_cell
+    assert st is not None and np.hypot(st.x_m - (c + 0.5) * hx, st.y_m - (r + 0.5) * hy) < 2.0
+    # a restarted agent keeps the command in force (the progress file)
+    a.close()
+    again = Agent(a.t, a.cfg, a.sensor, clock=clock)
+    assert again.command == "recall"
+    again.close()
+
+
+def test_state_names_the_relay_and_plans_carry_the_route(
+    tmp_path: Path, database: Path, world: World
+) -> None:
+    from swarm.bus.keys import agents_selector
+    from swarm.messages import AgentState, PlanIntent
+
+    clock = Clock()
+    bus, _store, ground, agents = _mission(tmp_path, database, clock, ["uav1", "uav2"], world)
+    seen: list[Any] = []
+    bus.transport("obs", mission=MISSION).subscribe(
+        agents_selector(MISSION, "plan"), lambda k, m: seen.append(m)
+    )
+    _advance_to_drop(clock, ground, agents, agents["uav1"], 0)
+    plans = [m for m in seen if isinstance(m, PlanIntent) and m.agent == "uav1"]
+    assert plans and plans[0].route is not None and plans[0].route.shape[1] == 2
+    # the route ends at the drop cell's centre
+    hx, hy = agents["uav1"]._spacing()
+    r, c = plans[0].cells[0]
+    assert np.allclose(plans[0].route[-1], ((c + 0.5) * hx, (r + 0.5) * hy), atol=1.0)
+    # uav1 reaches the ground only through uav2: its state says so, and names uav2
+    a = agents["uav1"]
+    a.t.link_state = lambda peer: "relayed" if peer == "ground" else "direct"  # type: ignore[method-assign]
+    states: list[AgentState] = []
+    bus.transport("obs2", mission=MISSION).subscribe(
+        agents_selector(MISSION, "state"),
+        lambda k, m: states.append(m) if isinstance(m, AgentState) and m.agent == "uav1" else None,
+    )
+    _advance(clock, ground, agents, clock.t + 1.0)
+    assert states and states[-1].link == "relayed" and states[-1].relay == "uav2"
