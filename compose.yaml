@@ -5,7 +5,10 @@
 #
 # Where no image registry is reachable, build the image first with docker/build-local.sh
 # (a Debian base from Debian's packages, the project from a wheelhouse), then `up` without
-# --build. Settings by environment variable: STEPS, SPEEDUP, SEED, START_IN, GROUND_PORT.
+# --build. Settings by environment variable: STEPS, SPEEDUP, SEED, START_IN, GROUND_PORT,
+# DASHBOARD_PORT and DASHBOARD_BIND (the web dashboard: http://127.0.0.1:8080/ by default;
+# DASHBOARD_BIND=0.0.0.0 shows it to a tablet on the LAN), FLOODSWARM_OPERATOR_TOKEN (set it
+# to enable the dashboard's controls; unset, the dashboard is read-only).
 #
 # Two networks: `ground-link` joins the ground station, the world and every UAV (the radio
 # link to the ground); `mesh` joins the UAVs only (their link to each other). Cutting one
@@ -34,10 +37,16 @@ services:
   ground:
     <<: *floodswarm
     command: >-
-      ground --mission compose --listen tcp/0.0.0.0:7447 --data-dir /data/ground --json
+      ground --mission compose --listen tcp/0.0.0.0:7447 --data-dir /data/ground
+      --dashboard 0.0.0.0:8080 --json
+    environment:
+      SWARM_LOG: info
+      FLOODSWARM_OPERATOR_TOKEN: ${FLOODSWARM_OPERATOR_TOKEN:-}
     volumes: ["ground-data:/data/ground"]
     networks: [ground-link]
-    ports: ["${GROUND_PORT:-7447}:7447"]
+    ports:
+      - "${GROUND_PORT:-7447}:7447"
+      - "${DASHBOARD_BIND:-127.0.0.1}:${DASHBOARD_PORT:-8080}:8080"
     healthcheck:
       test: ["CMD", "python", "-c", "import socket; socket.create_connection(('127.0.0.1', 7447), 2)"]
       interval: 5s

@@ -130,10 +130,10 @@ def composition() -> Iterator[dict[str, Any]]:
         env={**os.environ, "PYTHON": sys.executable, "FLOODSWARM_IMAGE": IMAGE},
     )  # fmt: skip
     assert built.returncode == 0, f"docker/build-local.sh failed:\n{built.stdout}\n{built.stderr}"
-    (port,) = free_ports(1)
+    port, dash_port = free_ports(2)
     env = {
         **os.environ, "FLOODSWARM_IMAGE": IMAGE, "STEPS": str(STEPS), "SPEEDUP": str(SPEEDUP),
-        "START_IN": "45", "GROUND_PORT": str(port), "SEED": "1",
+        "START_IN": "45", "GROUND_PORT": str(port), "SEED": "1", "DASHBOARD_PORT": str(dash_port),
     }  # fmt: skip
     comp = Composition(f"fswtest{os.getpid()}", env)
     try:
@@ -141,6 +141,13 @@ def composition() -> Iterator[dict[str, Any]]:
         assert up.returncode == 0, up.stderr
         # the mission starts: uav3 drops its first drifter
         _wait(lambda: "dropped uav3-s0" in comp.logs("uav3"), 300, "uav3's first drop", comp)
+        # the ground's dashboard is published on the host, read-only (no token set)
+        import urllib.request
+
+        with urllib.request.urlopen(f"http://127.0.0.1:{dash_port}/api/snapshot", timeout=10) as r:
+            snap = json.loads(r.read())
+        assert snap["controls"] is False
+        assert {a["id"] for a in snap["live"]["agents"]} == set(AGENTS)
         ground_link = comp.network("ground-link")
         cut = _run(["docker", "network", "disconnect", ground_link, comp.container("uav3")])
         assert cut.returncode == 0, cut.stderr
