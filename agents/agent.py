@@ -483,6 +483,7 @@ class Agent:
             return
         self.vehicle_status = None
         self.home = "flying"
+        self._announce_route([home])
 
     def _on_announce(self, key: str, msg: Message) -> None:
         if not isinstance(msg, DatabaseAnnounce) or msg.sha256 == self.db_sha:
@@ -857,6 +858,16 @@ class Agent:
         self.events.append(f"step {step}: team {team}, drop {cell}")
         log.info("agent %s: step %d, team %s, to %s", self.id, step, team, cell)
 
+    def _announce_route(self, route: list[tuple[float, float]]) -> None:
+        """A plan with no drops left and the route home (what the dashboard draws)."""
+        intent = PlanIntent(
+            src=self.id, seq=self._seq(), time=self.clock(), mission=self.mission, agent=self.id,
+            estimate_version=self.estimate.version if self.estimate else 0,
+            first_step=self.cfg.first_step + self.cfg.steps, cells=np.zeros((0, 2), np.int64),
+            drop_times=np.zeros(0), route=np.asarray(route, dtype=np.float32).reshape(-1, 2),
+        )  # fmt: skip
+        self.t.publish(plan_key(self.mission, self.id), intent)
+
     def _fly_home(self) -> None:
         """After the last drop: a coverage tour home (to the start cell), then done."""
         if self.home == "flying":
@@ -896,6 +907,7 @@ class Agent:
             return
         self.vehicle_status = None
         self.home = "flying"
+        self._announce_route(route)
         self.coverage["home_distance_m"] = leg.length_m
         self.coverage["home_flooded_cells"] = leg.flooded_cells
         self.coverage["home_straight_flooded_cells"] = leg.straight_flooded_cells

@@ -269,15 +269,18 @@ class Dashboard:
         period = 1.0 / self.cfg.push_hz
         assert self._stopping is not None
         self.streams += 1
+        due = time.monotonic()
         try:
             while not self._stopping.is_set():
-                t0 = time.monotonic()
                 cursor, upd = self.view.update(cursor)
                 data = json.dumps(upd, separators=(",", ":"))
                 await resp.write(f"event: update\ndata: {data}\n\n".encode())
                 if upd["resync"]:
                     break  # the page reloads the snapshot and reconnects
-                delay = max(0.0, period - (time.monotonic() - t0))
+                # a fixed schedule (not a period after each write): the rate holds; after a
+                # stall the stream goes on from now rather than bursting to catch up
+                due = max(due + period, time.monotonic())
+                delay = due - time.monotonic()
                 try:
                     await asyncio.wait_for(self._stopping.wait(), delay)
                 except TimeoutError:

@@ -201,7 +201,7 @@ function draw() {
     for (const [id, p] of Object.entries(S.plans)) {
       const a = here[id];
       ctx.strokeStyle = colour(id); ctx.lineWidth = 1.5 * d; ctx.setLineDash([6 * d, 4 * d]);
-      if (p.route && p.route.length && a && a.mode === "transit") {
+      if (p.route && p.route.length && a && (a.mode === "transit" || a.mode === "rtl")) {
         ctx.beginPath(); ctx.moveTo(X(a.x), Y(a.y));
         for (const [x, y] of p.route) ctx.lineTo(X(x), Y(y));
         ctx.stroke();
@@ -311,7 +311,7 @@ function drawTable(agents) {
       `<td class="link-${cls}" title="the ground sees it: ${a.ground_link || "?"}">${txt}</td>` +
       `<td class="num">${a.age_s === null ? "-" : a.age_s.toFixed(1) + " s"}</td>` +
       `<td class="num">${a.queue === undefined ? "-" : a.queue}</td><td class="num">${a.step === undefined ? "-" : a.step}</td>` +
-      `<td class="ctl"><button data-act="hold" data-id="${a.id}" title="hold ${a.id} where it is"${dis}>⏸</button><button data-act="resume" data-id="${a.id}" title="resume ${a.id}"${dis}>▶</button><button data-act="recall" data-id="${a.id}" title="recall ${a.id}: fly home, end its mission"${dis}>⌂</button></td></tr>`);
+      `<td class="ctl"><button data-act="hold" data-id="${a.id}" title="hold ${a.id} where it is"${dis}>hold</button><button data-act="resume" data-id="${a.id}" title="resume ${a.id}"${dis}>go</button><button data-act="recall" data-id="${a.id}" title="recall ${a.id}: fly home, end its mission"${dis}>home</button></td></tr>`);
   }
   const html = rows.join("");
   if (body.dataset.html !== html) { body.innerHTML = html; body.dataset.html = html; }

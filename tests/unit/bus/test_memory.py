@@ -19,6 +19,7 @@ from swarm.bus.keys import (
     chunk_key,
     chunks_selector,
     clock_key,
+    command_key,
     database_key,
     drifter_key,
     drop_key,
@@ -51,6 +52,7 @@ from swarm.messages import (
     Message,
     MessageError,
     MissionClock,
+    OperatorCommand,
     PlanIntent,
     encode,
 )
@@ -68,6 +70,7 @@ KEYS: dict[type[Message], str] = {
     DatabaseChunk: chunk_key(M, SHA, 1),
     MissionClock: clock_key(M),
     DrifterFix: drifter_key(M, "uav1-s0", 90000),
+    OperatorCommand: command_key(M),
 }
 
 
