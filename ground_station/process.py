@@ -31,7 +31,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--listen", action="append", default=None, help="endpoint, e.g. tcp/0.0.0.0:7447"
     )
     p.add_argument("--connect", action="append", default=None, help="endpoint of a peer")
-    p.add_argument("--config", default=None, help="bus settings file (JSON5)")
+    p.add_argument("--config", "--bus-config", dest="config", default=None,
+                   help="bus settings file (JSON5; `swarm keys init` writes one per node)")  # fmt: skip
     p.add_argument("--data-dir", default="ground-data", help="store and database folder")
     p.add_argument("--scenario", default="canyon", help="scenario the database is built from")
     p.add_argument("--database", default=None, help="PCE database file (default: build one)")

@@ -180,6 +180,13 @@ def _build_parser() -> argparse.ArgumentParser:
 
     agent_args(agent)
 
+    keys = sub.add_parser("keys", help="mission keys: CA, node certificates, signing keys")
+    keys_sub = keys.add_subparsers(dest="what", required=True, parser_class=_Parser)
+    kinit = keys_sub.add_parser("init", help="create a mission's CA, certificates and roster")
+    from swarm.security.pki import add_arguments as keys_args
+
+    keys_args(kinit)
+
     exp = sub.add_parser("experiment", help="reproduce the papers' experiments")
     exp_sub = exp.add_subparsers(dest="what", required=True, parser_class=_Parser)
     ecov = exp_sub.add_parser("coverage", help="Tables 1-2 of the coverage paper")
@@ -256,6 +263,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             _logging()
             result = agent_process.run(args)
+        elif args.command == "keys" and args.what == "init":
+            from swarm.security import pki
+
+            result = pki.run(args)
         elif args.command == "experiment" and args.what == "coverage":
             from swarm.routing import experiment
 

@@ -144,6 +144,12 @@ DECODE_REASONS = (
     "value",  # a value out of range: charset, enum, finiteness, cross-field rule
     "array",  # bad array encoding: dtype, rank, shape, data length, shared dimensions
     "internal",  # a bug of the decoder (never expected; logged with its traceback)
+    # signed payloads (swarm.security.signing)
+    "unsigned",  # no signature envelope
+    "unknown_signer",  # a signer not in the mission's roster
+    "bad_signature",  # altered on the way, or forged
+    "unauthorized",  # the signer may not write this key, or src is not the signer
+    "replayed",  # outside the time window on a key whose messages are always fresh
 )
 
 #: The dtypes an array may have on the wire, by their numpy ``dtype.str``.

@@ -192,8 +192,19 @@ class BusConfig:
         bypasses the links under test).
     extra : mapping of str to JSON value
         Further Zenoh settings, by config path (``"transport/link/rx/max_message_size"``),
-        inserted last; e.g. TLS certificates or access control. The paths set
-        from the fields above cannot be given here.
+        inserted last. The paths set from the fields above cannot be given here.
+    tls : mapping or None
+        Mutual TLS (``swarm keys init`` writes it): ``{"ca": ..., "cert": ...,
+        "key": ...}``, PEM files. Every link is then TLS with client
+        certificates required both ways, and every endpoint must be ``tls/``.
+        Certificate names are not matched to host names (nodes are reached by
+        addresses and aliases the certificates cannot all list): any
+        certificate of the mission's CA is accepted at the link, and who may
+        write what is decided by the access control (on the common name) and
+        the payload signatures.
+    signing : mapping or None
+        Signed payloads (:mod:`swarm.security.signing`): ``{"key": sign.key,
+        "roster": roster.json}``, optionally ``"window_s"`` (default 120).
     """
 
     listen: Sequence[str] = ()
@@ -204,6 +215,8 @@ class BusConfig:
     multicast_scouting: bool = False
     shared_memory: bool = False
     extra: Mapping[str, Any] = field(default_factory=dict, hash=False)
+    tls: Mapping[str, str] | None = field(default=None, hash=False)
+    signing: Mapping[str, Any] | None = field(default=None, hash=False)
 
     def __post_init__(self) -> None:
         for name in ("listen", "connect"):
@@ -245,11 +258,32 @@ class BusConfig:
                 raise BusConfigError(f"extra: {path!r}: not a JSON value ({e})") from None
             extra[path] = value
         object.__setattr__(self, "extra", MappingProxyType(extra))
+        if self.tls is not None:
+            object.__setattr__(self, "tls", _files(self.tls, "tls", ("ca", "cert", "key")))
+            plain = [e for e in (*self.listen, *self.connect) if not e.startswith("tls/")]
+            if plain:
+                raise BusConfigError(
+                    f"endpoint {plain[0]!r}: with tls set every endpoint must be tls/HOST:PORT"
+                )
+        if self.signing is not None:
+            sig = dict(self.signing)
+            window = sig.pop("window_s", 120.0)
+            if isinstance(window, bool) or not isinstance(window, int | float) or not window > 0:
+                raise BusConfigError(f"signing.window_s: expected seconds > 0, got {window!r}")
+            files = dict(_files(sig, "signing", ("key", "roster")))
+            object.__setattr__(self, "signing", MappingProxyType({**files, "window_s": window}))
+
+    @property
+    def secure(self) -> bool:
+        """Whether links are mutual TLS and payloads signed."""
+        return self.tls is not None and self.signing is not None
 
     # ------------------------------------------------------------------ construction
 
     @classmethod
-    def from_mapping(cls, data: Mapping[str, Any], *, source: str = "config") -> BusConfig:
+    def from_mapping(
+        cls, data: Mapping[str, Any], *, source: str = "config", base_dir: Path | None = None
+    ) -> BusConfig:
         """A config from a map of the field names (as read from a config file).
 
         Parameters
@@ -272,6 +306,15 @@ class BusConfig:
                 raise BusConfigError(
                     f"{source}: unknown setting {key!r} (known: {', '.join(sorted(known))})"
                 )
+        data = dict(data)
+        if base_dir is not None:  # file paths relative to the settings file
+            for section in ("tls", "signing"):
+                sec = data.get(section)
+                if isinstance(sec, Mapping):
+                    data[section] = {
+                        k: str(base_dir / v) if isinstance(v, str) and k != "window_s" else v
+                        for k, v in sec.items()
+                    }
         try:
             return cls(**data)
         except BusConfigError as e:
@@ -295,7 +338,7 @@ class BusConfig:
             data = json.loads(_json5_to_json(text))
         except ValueError as e:
             raise BusConfigError(f"bus config {str(p)!r}: not JSON5: {e}") from None
-        return cls.from_mapping(data, source=f"bus config {str(p)!r}")
+        return cls.from_mapping(data, source=f"bus config {str(p)!r}", base_dir=p.parent)
 
     @classmethod
     def from_args(
@@ -344,13 +387,17 @@ class BusConfig:
         value = self.extra.get("transport/link/rx/max_message_size", DEFAULT_MAX_MESSAGE_BYTES)
         return int(value)
 
-    def to_zenoh(self, *, zid: str | None = None) -> zenoh.Config:
+    def to_zenoh(
+        self, *, zid: str | None = None, access_control: Mapping[str, Any] | None = None
+    ) -> zenoh.Config:
         """The ``zenoh.Config`` of these settings.
 
         Parameters
         ----------
         zid : str, optional
             Zenoh session id to use (see :func:`zenoh_id`); default: random.
+        access_control : mapping, optional
+            Zenoh's ``access_control`` section (:func:`swarm.security.access_control`).
 
         Raises
         ------
@@ -369,6 +416,19 @@ class BusConfig:
         ]
         if zid is not None:
             items.insert(0, ("id", zid))
+        if self.tls is not None:
+            tls = "transport/link/tls"
+            items += [
+                (f"{tls}/root_ca_certificate", self.tls["ca"]),
+                (f"{tls}/listen_certificate", self.tls["cert"]),
+                (f"{tls}/listen_private_key", self.tls["key"]),
+                (f"{tls}/connect_certificate", self.tls["cert"]),
+                (f"{tls}/connect_private_key", self.tls["key"]),
+                (f"{tls}/enable_mtls", True),
+                (f"{tls}/verify_name_on_connect", False),
+            ]
+        if access_control is not None:
+            items.append(("access_control", dict(access_control)))
         # zenoh.open of a router otherwise waits 500 ms for scouting; readiness is
         # signalled by liveliness tokens instead (``extra`` may set it back).
         items.append(("scouting/delay", 0))
@@ -381,7 +441,30 @@ class BusConfig:
         return conf
 
 
-def open_session(config: BusConfig, *, zid: str | None = None) -> zenoh.Session:
+def _files(section: Mapping[str, Any], name: str, needed: tuple[str, ...]) -> Mapping[str, str]:
+    """A section of file paths: exactly ``needed``, each an existing file."""
+    if not isinstance(section, Mapping):
+        raise BusConfigError(f"{name}: expected a map of {', '.join(needed)}, got {section!r}")
+    extra = sorted(set(section) - set(needed))
+    missing = [k for k in needed if k not in section]
+    if extra or missing:
+        raise BusConfigError(
+            f"{name}: expected the files {', '.join(needed)}"
+            + (f"; unknown {', '.join(extra)}" if extra else "")
+            + (f"; missing {', '.join(missing)}" if missing else "")
+        )
+    out: dict[str, str] = {}
+    for k in needed:
+        v = section[k]
+        if not isinstance(v, str | Path) or not Path(v).is_file():
+            raise BusConfigError(f"{name}.{k}: {v!r} is not a file (run `swarm keys init`)")
+        out[k] = str(Path(v).resolve())
+    return MappingProxyType(out)
+
+
+def open_session(
+    config: BusConfig, *, zid: str | None = None, access_control: Mapping[str, Any] | None = None
+) -> zenoh.Session:
     """Open a Zenoh session with ``config``.
 
     Parameters
@@ -403,7 +486,7 @@ def open_session(config: BusConfig, *, zid: str | None = None) -> zenoh.Session:
         unknown host), in one line naming the endpoint, or any other refusal
         by Zenoh.
     """
-    conf = config.to_zenoh(zid=zid)
+    conf = config.to_zenoh(zid=zid, access_control=access_control)
     try:
         return zenoh.open(conf)
     except zenoh.ZError as e:

@@ -65,7 +65,7 @@ from typing import TYPE_CHECKING, Any, Generic, Literal, Protocol, Self, TypeVar
 import zenoh
 import zenoh.ext as zext
 
-from swarm.bus.config import BusConfig, open_session, zenoh_id
+from swarm.bus.config import BusConfig, BusConfigError, open_session, zenoh_id
 from swarm.bus.keys import (
     KeyExprError,
     Topic,
@@ -309,9 +309,11 @@ class Receiver:
         dedup_size: int = 4096,
         name: str = "",
         max_bytes: int | None = None,
+        security: Any = None,
     ) -> None:
         if dedup_size < 1:
             raise ValueError(f"dedup_size: {dedup_size} < 1")
+        self._security = security
         self._handler = handler
         self._stats = stats
         self._counters = counters
@@ -322,7 +324,9 @@ class Receiver:
 
     def decode(self, key: str, payload: Payload) -> Message | None:
         """The message of ``payload`` on ``key``, or None (bad payload: counted and logged)."""
-        return decode_on(key, payload, self._stats, max_bytes=self._max_bytes)
+        return decode_on(
+            key, payload, self._stats, max_bytes=self._max_bytes, security=self._security
+        )
 
     def __call__(self, key: str, payload: Payload) -> bool:
         """Process one payload; whether the handler was called (and returned)."""
@@ -347,14 +351,23 @@ class Receiver:
 
 
 def decode_on(
-    key: str, payload: Payload, stats: DecodeStats, *, max_bytes: int | None = None
+    key: str,
+    payload: Payload,
+    stats: DecodeStats,
+    *,
+    max_bytes: int | None = None,
+    security: Any = None,
+    fresh: bool = True,
 ) -> Message | None:
     """Decode ``payload`` as the type ``key`` carries; None (counted in ``stats``) if bad.
 
     Besides :func:`~swarm.messages.decode`'s checks, a key outside the key
     space, a liveliness key (reason ``"type"``) and a message of another
     mission than the key's (reason ``"value"``; it has been counted as
-    accepted by the decoder already) are rejected.
+    accepted by the decoder already) are rejected. With ``security`` (a
+    :class:`~swarm.security.PayloadSecurity`) the payload must be an envelope
+    signed by a node allowed to write ``key``, and the message fresh (unless
+    ``fresh`` is False: a query's request).
     """
     try:
         parsed = parse_key(key)
@@ -365,7 +378,22 @@ def decode_on(
     if expected is None:
         stats.record(DecodeError("type", "a liveliness key carries no messages"), key=key)
         return None
+    signer = None
+    if security is not None:
+        try:
+            signer, payload = security.open(key, payload)
+        except DecodeError as e:
+            e.msg_type = e.msg_type or expected.TAG
+            stats.record(e, key=key)
+            return None
     msg = stats.decode(payload, expected, key=key, max_bytes=max_bytes)
+    if msg is not None and signer is not None:
+        try:
+            security.check(key, signer, msg, fresh=fresh)
+        except DecodeError as e:
+            e.msg_type = expected.TAG
+            stats.record(e, key=key)
+            return None
     if msg is not None and msg.mission != parsed.mission:
         err = DecodeError(
             "value",
@@ -378,8 +406,11 @@ def decode_on(
     return msg
 
 
-def request_payload(msg: Message, *, max_bytes: int = MAX_PAYLOAD_BYTES) -> bytes:
-    """Encode the request message of a query (any type), checking the links' size limit.
+def request_payload(
+    msg: Message, *, max_bytes: int = MAX_PAYLOAD_BYTES, security: Any = None, key: str = ""
+) -> bytes:
+    """Encode the request message of a query (any type), checking the links' size limit;
+    sealed for ``key`` (the query's selector) with ``security``.
 
     Raises
     ------
@@ -387,6 +418,8 @@ def request_payload(msg: Message, *, max_bytes: int = MAX_PAYLOAD_BYTES) -> byte
         The payload is over ``max_bytes``.
     """
     payload = encode(msg)
+    if security is not None:
+        payload = security.seal(key, payload)
     if len(payload) > max_bytes:
         raise BusError(
             f"{type(msg).__name__} request: payload of {len(payload)} bytes is over the "
@@ -395,7 +428,9 @@ def request_payload(msg: Message, *, max_bytes: int = MAX_PAYLOAD_BYTES) -> byte
     return payload
 
 
-def check_outgoing(key: str, msg: Message, *, max_bytes: int = MAX_PAYLOAD_BYTES) -> bytes:
+def check_outgoing(
+    key: str, msg: Message, *, max_bytes: int = MAX_PAYLOAD_BYTES, security: Any = None
+) -> bytes:
     """Check that ``msg`` fits concrete key ``key`` and encode it.
 
     Parameters
@@ -437,6 +472,8 @@ def check_outgoing(key: str, msg: Message, *, max_bytes: int = MAX_PAYLOAD_BYTES
             field="mission",
         )
     payload = encode(msg)
+    if security is not None:
+        payload = security.seal(key, payload)
     if len(payload) > max_bytes:
         raise BusError(
             f"{type(msg).__name__} on {key!r}: payload of {len(payload)} bytes is over the "
@@ -797,7 +834,21 @@ class BusNode:
         self._reliable_ready: dict[str, threading.Event] = {}
         self._handles: list[_Handle] = []
         self._token: zenoh.LivelinessToken | None = None
-        self._session = open_session(config, zid=self._zid)
+        self._security: Any = None
+        acl = None
+        if config.signing is not None:
+            from swarm.security import PayloadSecurity, access_control
+            from swarm.security.pki import KeysError
+
+            try:
+                self._security = PayloadSecurity.from_settings(
+                    config.signing, mission=mission, node_id=node_id, role=role
+                )
+            except KeysError as exc:
+                raise BusConfigError(f"signing: {exc}") from None
+            if config.tls is not None:
+                acl = access_control(self._security.verifier.roster, mission, role)
+        self._session = open_session(config, zid=self._zid, access_control=acl)
         try:
             self._links = LinkMonitor(self._session, mission, node_id=node_id)
             if announce:
@@ -967,7 +1018,7 @@ class BusNode:
         BusError
             Too large for the links, or the node is closed.
         """
-        payload = check_outgoing(key, msg, max_bytes=self._max_bytes)
+        payload = check_outgoing(key, msg, max_bytes=self._max_bytes, security=self._security)
         self._put(self._plain_publisher(key), key, payload)
 
     def publish_reliable(self, key: str, msg: Message) -> None:
@@ -990,7 +1041,7 @@ class BusNode:
         BusError
             Too large for the links, or the node is closed.
         """
-        payload = check_outgoing(key, msg, max_bytes=self._max_bytes)
+        payload = check_outgoing(key, msg, max_bytes=self._max_bytes, security=self._security)
         first = False
         with self._lock:
             self._check_open()
@@ -1083,6 +1134,7 @@ class BusNode:
             dedup_size=self._tuning.dedup_size,
             name=f"subscription {selector}",
             max_bytes=self._max_bytes,
+            security=self._security,
         )
         inbox: _Inbox[tuple[str, bytes]] = _Inbox(
             f"sub:{selector}",
@@ -1149,9 +1201,24 @@ class BusNode:
             try:
                 request: Message | None = None
                 if query.payload is not None:
-                    request = self._stats.decode(
-                        query.payload.to_bytes(), key=asked, max_bytes=self._max_bytes
-                    )
+                    raw = query.payload.to_bytes()
+                    if self._security is None:
+                        request = self._stats.decode(raw, key=asked, max_bytes=self._max_bytes)
+                    else:  # a request names no type by its key: open, then any type
+                        try:
+                            signer, raw = self._security.open(asked, raw)
+                        except DecodeError as e:
+                            self._stats.record(e, key=asked)
+                            raise BusError(
+                                "the query's request is not signed by the mission"
+                            ) from None
+                        request = self._stats.decode(raw, key=asked, max_bytes=self._max_bytes)
+                        if request is not None:
+                            try:
+                                self._security.check(asked, signer, request, fresh=False)
+                            except DecodeError as e:
+                                self._stats.record(e, key=asked)
+                                request = None
                     if request is None:
                         raise BusError("the query's request message does not decode")
                 for reply_key, msg in handler(asked, request):
@@ -1160,7 +1227,9 @@ class BusNode:
                             "queryable %s: reply key %s is outside query %s", key, reply_key, asked
                         )
                         continue
-                    payload = check_outgoing(reply_key, msg, max_bytes=self._max_bytes)
+                    payload = check_outgoing(
+                        reply_key, msg, max_bytes=self._max_bytes, security=self._security
+                    )
                     query.reply(
                         reply_key, payload, congestion_control=zenoh.CongestionControl.BLOCK
                     )
@@ -1222,7 +1291,11 @@ class BusNode:
         if not math.isfinite(timeout) or timeout <= 0:
             raise ValueError(f"timeout: {timeout} is not > 0")
         self._check_open()
-        body = None if request is None else request_payload(request, max_bytes=self._max_bytes)
+        body = (
+            None if request is None else request_payload(
+                request, max_bytes=self._max_bytes, security=self._security, key=selector
+            )
+        )  # fmt: skip
         try:
             replies = self._session.get(
                 ke,
@@ -1247,7 +1320,10 @@ class BusNode:
                     errors.append(text)
                 continue
             key = str(sample.key_expr)
-            msg = decode_on(key, sample.payload.to_bytes(), self._stats, max_bytes=self._max_bytes)
+            msg = decode_on(
+                key, sample.payload.to_bytes(), self._stats, max_bytes=self._max_bytes,
+                security=self._security,
+            )  # fmt: skip
             if msg is not None:
                 out.append((key, msg))
         return out

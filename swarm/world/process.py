@@ -49,7 +49,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--id", default="world", help="node id")
     p.add_argument("--listen", action="append", default=None, help="endpoint to listen on")
     p.add_argument("--connect", action="append", default=None, help="endpoint of a peer")
-    p.add_argument("--config", default=None, help="bus settings file (JSON5)")
+    p.add_argument("--config", "--bus-config", dest="config", default=None,
+                   help="bus settings file (JSON5; `swarm keys init` writes one per node)")  # fmt: skip
     p.add_argument("--scenario", default="canyon")
     p.add_argument("--truth-seed", "--seed", type=int, default=0, help="seed of the truth")
     p.add_argument("--first-step", type=int, default=0, help="database step of planning step 0")
