@@ -315,11 +315,12 @@ def check(args: argparse.Namespace) -> dict[str, Any]:
     """``swarm agent --check``: one line per check on stdout; ``ok`` False when any failed."""
     checks: list[dict[str, Any]] = []
 
-    def say(name: str, ok: bool | None, detail: str) -> None:
-        """``ok`` None: not checked (it depends on a check that failed)."""
+    def say(name: str, ok: bool | str | None, detail: str) -> None:
+        """``ok`` None: not checked (it depends on a check that failed); "warn": works, but
+        should not be flown like that."""
         checks.append({"check": name, "ok": ok, "detail": detail})
         if not args.json:
-            word = {True: "ok  ", False: "FAIL", None: "skip"}[ok]
+            word = {True: "ok  ", False: "FAIL", None: "skip", "warn": "WARN"}[ok]
             print(f"{word}  {name:<10} {detail}", flush=True)
 
     def result() -> dict[str, Any]:
@@ -350,12 +351,18 @@ def _check_bus(cfg: AgentFile, bus: BusConfig, timeout: float, say: Callable[...
     from swarm.bus.node import BusNode
 
     ground = cfg.planning.ground_id
+    # with signed payloads the check speaks as the agent itself (its key is in the roster)
+    node_id = str(cfg.id) if bus.signing is not None else f"{cfg.id}-check"
     try:
-        node = BusNode(bus, mission=cfg.mission, node_id=f"{cfg.id}-check", role="agent",
-                       announce=False)  # fmt: skip
+        node = BusNode(bus, mission=cfg.mission, node_id=node_id, role="agent", announce=False)
     except SwarmError as exc:
         say("bus", False, str(exc))
         return
+    if bus.secure:
+        say("security", True, f"mutual TLS links, payloads signed as {cfg.id}")
+    else:
+        say("security", "warn", "insecure: plain links or unsigned payloads (swarm keys init; "
+                                "docs/security.md)")  # fmt: skip
     with node:
         end = time.monotonic() + timeout
         state = node.link_state(ground)

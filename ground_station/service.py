@@ -135,6 +135,8 @@ class GroundStation:
         self._subs: list[Subscription] = []
         #: called with (estimate, criterion or None) after each estimate is published
         self.listeners: list[Callable[[FloodEstimate, float | None], None]] = []
+        #: called with each drop and measurement received, once stored (re-sent copies too)
+        self.event_listeners: list[Callable[[DropEvent | Measurement], None]] = []
         self._depth_pce = self.db.pce("depth") if "depth" in self.db.coef else None
 
     # ------------------------------------------------------------------ lifecycle
@@ -207,6 +209,15 @@ class GroundStation:
         return True
 
     def _on_message(self, key: str, msg: Message) -> None:
+        self._handle(msg)
+        if isinstance(msg, DropEvent | Measurement):
+            for listener in self.event_listeners:
+                try:
+                    listener(msg)
+                except Exception:  # the dashboard must not stop the acks
+                    log.exception("ground: event listener %r raised", listener)
+
+    def _handle(self, msg: Message) -> None:
         if isinstance(msg, DropEvent):
             self.store.add_drop(msg)
             self._ack(msg.agent, "drop", msg.drop_id)

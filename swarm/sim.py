@@ -90,6 +90,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     p.add_argument("--linger", type=float, default=0.0, metavar="S",
                    help="keep the ground and its dashboard up S seconds after the mission")  # fmt: skip
+    p.add_argument(
+        "--insecure", action="store_true",
+        help="plain TCP links and unsigned payloads (debugging only; the default is mutual TLS "
+        "and signed payloads with keys made for the run in OUT/keys)",
+    )  # fmt: skip
     p.add_argument("--json", action="store_true", help="print one JSON report on stdout")
     p.add_argument("--no-progress", action="store_true")
 
@@ -230,12 +235,15 @@ def parse_cut(text: str) -> tuple[str, float, float]:
 class _Monitor:
     """A read-only node behind the ground: the agents' states, the estimate and the clock."""
 
-    def __init__(self, mission: str, ground_port: int, epoch: float, time_scale: float) -> None:
+    def __init__(
+        self, mission: str, ground_port: int, epoch: float, time_scale: float,
+        *, proto: str = "tcp", bus_config: Path | None = None,
+    ) -> None:  # fmt: skip
         from swarm.bus.config import BusConfig
         from swarm.bus.keys import agents_selector, clock_key, estimate_key
         from swarm.bus.node import BusNode
 
-        cfg = BusConfig.from_args([], [f"tcp/127.0.0.1:{ground_port}"])
+        cfg = BusConfig.from_args([], [f"{proto}/127.0.0.1:{ground_port}"], bus_config)
         self.node = BusNode(cfg, mission=mission, node_id="sim-monitor", role="monitor")
         self.states: dict[str, Any] = {}
         self.version = 0
@@ -283,6 +291,25 @@ def _say(progress: bool, text: str) -> None:
         from tqdm import tqdm
 
         tqdm.write(text, file=sys.stderr)
+
+
+def _security(args: argparse.Namespace, out: Path, ids: list[str]) -> tuple[str, Any]:
+    """(endpoint protocol, node -> its ``--bus-config`` flags): fresh mission keys in
+    OUT/keys, or plain TCP with ``--insecure`` (said loudly)."""
+    if args.insecure:
+        print("swarm sim: WARNING: --insecure: plain TCP links and unsigned payloads; anyone on "
+              "this machine can join the mission and forge its data", file=sys.stderr)  # fmt: skip
+        return "tcp", lambda node: []
+    import shutil
+
+    from swarm.security import init_keys
+
+    keys = out / "keys"
+    shutil.rmtree(keys, ignore_errors=True)  # a run's keys are the run's own
+    nodes = {"ground": "ground", "world": "world", "sim-monitor": "monitor"}
+    nodes.update(dict.fromkeys(ids, "agent"))
+    init_keys(keys, args.mission, nodes, days=2)
+    return "tls", lambda node: ["--bus-config", str(keys / node / "bus.json5")]
 
 
 def _dashboard_address(text: str) -> str:
@@ -377,6 +404,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         token_file.touch(mode=0o600)
         token_file.write_text(secrets.token_urlsafe(18) + "\n")
     truth = hidden_parameters(args.truth_seed, len(scenario.priors))
+    proto, bus_cfg = _security(args, out, ids)
     procs: dict[str, tuple[subprocess.Popen[bytes], Path]] = {}
     dash_url: str | None = None
     proxies: dict[str, Any] = {}
@@ -386,11 +414,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     outages: list[dict[str, Any]] = []
     try:
         procs["ground"] = _spawn(
-            [*py, "ground", "--mission", args.mission, "--listen", f"tcp/127.0.0.1:{g_port}",
+            [*py, "ground", "--mission", args.mission, "--listen", f"{proto}/127.0.0.1:{g_port}",
              "--data-dir", str(out / "ground"), "--database", str(db_path),
              "--scenario", args.scenario, "--estimate-period", "0.2",
              "--dashboard", dash_at, "--operator-token-file", str(token_file),
-             "--sim-truth=" + ",".join(f"{v:.6g}" for v in truth), "--json"],
+             "--sim-truth=" + ",".join(f"{v:.6g}" for v in truth), *bus_cfg("ground"),
+             "--json"],
             logs, "ground",
         )  # fmt: skip
         _wait_for(procs["ground"][1], "ready", procs["ground"][0], 120.0)
@@ -399,11 +428,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             print(f"swarm sim: dashboard {dash_url} (operator token in {token_file})",
                   file=sys.stderr, flush=True)  # fmt: skip
         procs["world"] = _spawn(
-            [*py, "world", "--mission", args.mission, "--listen", f"tcp/127.0.0.1:{w_port}",
-             "--connect", f"tcp/127.0.0.1:{g_port}", "--scenario", args.scenario,
+            [*py, "world", "--mission", args.mission, "--listen", f"{proto}/127.0.0.1:{w_port}",
+             "--connect", f"{proto}/127.0.0.1:{g_port}", "--scenario", args.scenario,
              "--truth-seed", str(args.truth_seed), "--first-step", str(first),
              "--steps", str(steps), "--time-scale", repr(args.time_scale),
-             "--start-in", repr(args.startup), "--out", str(out / "world"), "--json"],
+             "--start-in", repr(args.startup), "--out", str(out / "world"), *bus_cfg("world"),
+             "--json"],
             logs, "world",
         )  # fmt: skip
         _wait_for(procs["world"][1], "ready", procs["world"][0], 120.0)
@@ -417,10 +447,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 proxies[agent] = LinkEmulator(("127.0.0.1", g_port))
         for i, aid in enumerate(ids):
             ground_ep = (
-                f"tcp/127.0.0.1:{proxies[aid].port}" if aid in proxies
-                else f"tcp/127.0.0.1:{g_port}"
+                f"{proto}/127.0.0.1:{proxies[aid].port}" if aid in proxies
+                else f"{proto}/127.0.0.1:{g_port}"
             )  # fmt: skip
-            conn = [ground_ep] + [f"tcp/127.0.0.1:{a_ports[j]}" for j in range(i)]
+            conn = [ground_ep] + [f"{proto}/127.0.0.1:{a_ports[j]}" for j in range(i)]
             cmd = [
                 *py,
                 "agent",
@@ -429,7 +459,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 "--mission",
                 args.mission,
                 "--listen",
-                f"tcp/127.0.0.1:{a_ports[i]}",
+                f"{proto}/127.0.0.1:{a_ports[i]}",
                 "--data-dir",
                 str(out / aid),
                 "--start-cell",
@@ -438,8 +468,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             ]  # fmt: skip (no --timeout: the world may slow the mission down)
             for c in conn:
                 cmd += ["--connect", c]
+            cmd += bus_cfg(aid)
             procs[aid] = _spawn(cmd, logs, aid)
-        monitor = _Monitor(args.mission, g_port, epoch, args.time_scale)
+        monitor = _Monitor(
+            args.mission, g_port, epoch, args.time_scale, proto=proto,
+            bus_config=None if args.insecure else out / "keys" / "sim-monitor" / "bus.json5",
+        )  # fmt: skip
         from tqdm import tqdm
 
         bar = tqdm(total=steps, desc="mission steps", unit="step", disable=not progress)
@@ -495,6 +529,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     world = _last_json(procs["world"][1]) or {}
     agent_reports = {a: _last_json(procs[a][1]) or {} for a in ids}
     report = _report(args, scenario, steps, first, ground, world, agent_reports, outages, wall, out)
+    bad = (ground.get("bad_messages") or {}).get("by_reason") or {}
+    report["security"] = {
+        "secure": not args.insecure,
+        "links": "tcp" if args.insecure else "mutual TLS",
+        "signed_payloads": not args.insecure,
+        "ground_dropped": bad,
+    }
     if args.baseline != "none":
         report["baseline"] = _baseline(args, db_path, steps, first, starts, report["param_truth"])
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
@@ -756,6 +797,14 @@ def _uncertainty_picture(report: dict[str, Any], out: Path) -> None:
     plt.close(fig)
 
 
+def _security_line(sec: dict[str, Any]) -> str:
+    if not sec.get("secure"):
+        return "NONE (--insecure: plain TCP, unsigned payloads)"
+    dropped = sec.get("ground_dropped") or {}
+    said = ", ".join(f"{n} {k}" for k, n in sorted(dropped.items())) or "none"
+    return f"mutual TLS links, signed payloads; messages the ground dropped: {said}"
+
+
 def _markdown(r: dict[str, Any]) -> str:
     def vec(v: list[float]) -> str:
         return "[" + ", ".join(f"{x:+.2f}" for x in v) + "]"
@@ -833,6 +882,7 @@ def _markdown(r: dict[str, Any]) -> str:
         f"- parameter RMSE {r['param_rmse']:.3f} prior SD (the prior mean's: {r['prior_rmse']:.3f})\n"
         f"- flooded area under the UAVs' tracks: {num(r['coverage_pct'], '.1f')} %\n"
         f"- link outages: {cut or 'none'}; events sent through a peer: {r['relayed_messages']}\n"
+        f"- security: {_security_line(r.get('security') or {})}\n"
         + "".join(uav_lines)
         + f"- artifacts: {', '.join(r['artifacts'])}\n\n"
         + head

@@ -81,13 +81,14 @@ def start_dashboard(
         elif isinstance(msg, MissionClock):
             view.on_clock(msg.epoch, msg.time_scale, msg.step_s, msg.first_step, msg.steps)
 
+    # drops and measurements come from the ground's own handlers (one subscription per key
+    # on the node: a bad payload is counted once)
     subs = [
         node.subscribe(agents_selector(m, "state"), on_msg, reliable=False),
         node.subscribe(agents_selector(m, "plan"), on_msg),
-        node.subscribe(agents_selector(m, "drop"), on_msg),
-        node.subscribe(agents_selector(m, "measurement"), on_msg),
         node.subscribe(clock_key(m), on_msg),
     ]
+    ground.event_listeners.append(lambda msg: on_msg("", msg))
     if store is not None:  # what the ground stored before a restart is shown too
         for rec in store.drops(m):
             view.on_drop(rec.message)

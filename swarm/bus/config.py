@@ -266,6 +266,10 @@ class BusConfig:
                     f"endpoint {plain[0]!r}: with tls set every endpoint must be tls/HOST:PORT"
                 )
         if self.signing is not None:
+            if not isinstance(self.signing, Mapping):
+                raise BusConfigError(
+                    f"signing: expected a map of key, roster, got {self.signing!r}"
+                )
             sig = dict(self.signing)
             window = sig.pop("window_s", 120.0)
             if isinstance(window, bool) or not isinstance(window, int | float) or not window > 0:

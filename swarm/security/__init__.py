@@ -64,8 +64,6 @@ class PayloadSecurity:
             Unreadable keys, another mission's roster, this node not in it or
             under another role, or a signing key that is not the roster's.
         """
-        from cryptography.hazmat.primitives import serialization
-
         roster = Roster.load(signing["roster"])
         if roster.mission != mission:
             raise KeysError(f"roster is of mission {roster.mission!r}, not {mission!r}")
@@ -75,8 +73,7 @@ class PayloadSecurity:
         if entry[0] != role:
             raise KeysError(f"node {node_id!r} has the role {entry[0]} in the roster, not {role}")
         signer = load_signer(node_id, signing["key"])
-        raw = serialization.Encoding.Raw, serialization.PublicFormat.Raw
-        if signer._key.public_key().public_bytes(*raw) != entry[1].public_bytes(*raw):
+        if signer.public_bytes() != bytes(entry[1]):
             raise KeysError(f"signing key {signing['key']} is not {node_id}'s key in the roster")
         return cls(signer, Verifier(roster, window_s=float(signing.get("window_s", 120.0))))
 
@@ -109,11 +106,13 @@ def access_control(roster: Roster, mission: str, role: str) -> dict[str, Any] | 
     base = f"{PREFIX}/{mission}"
     agents = sorted(n for n, (r, _) in roster.nodes.items() if r == "agent")
     worlds = sorted(n for n, (r, _) in roster.nodes.items() if r == "world")
+    monitors = sorted(n for n, (r, _) in roster.nodes.items() if r == "monitor")
     deny = {"messages": ["put", "delete", "reply"], "flows": ["ingress"], "permission": "deny"}
     rules = [
         {"id": "not-ground", **deny, "key_exprs": [f"{base}/ground/**"]},
         {"id": "not-world", **deny, "key_exprs": [f"{base}/world/**", f"{base}/clock"]},
         {"id": "not-agent", **deny, "key_exprs": [f"{base}/agent/**"]},
+        {"id": "nothing", **deny, "key_exprs": [f"{base}/**"]},
     ]
     subjects: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []
@@ -123,6 +122,9 @@ def access_control(roster: Roster, mission: str, role: str) -> dict[str, Any] | 
     if worlds:
         subjects.append({"id": "worlds", "cert_common_names": worlds})
         policies.append({"rules": ["not-ground", "not-agent"], "subjects": ["worlds"]})
+    if monitors:
+        subjects.append({"id": "monitors", "cert_common_names": monitors})
+        policies.append({"rules": ["nothing"], "subjects": ["monitors"]})
     if not policies:
         return None
     return {

@@ -35,8 +35,8 @@ from swarm.messages import is_valid_id
 __all__ = ["ROLES", "KeysError", "MissionKeys", "add_arguments", "init_keys", "node_bus_settings",
            "run"]  # fmt: skip
 
-#: Roles a node of the roster may have.
-ROLES = ("ground", "agent", "world")
+#: Roles a node of the roster may have (a monitor only listens: it may write nothing).
+ROLES = ("ground", "agent", "world", "monitor")
 
 
 class KeysError(InputError):
@@ -226,7 +226,21 @@ def add_arguments(p: Any) -> None:
     p.add_argument("--host", action="append", default=[],
                    help="extra DNS name or IP address in every certificate")  # fmt: skip
     p.add_argument("--days", type=int, default=30, help="validity of the certificates")
+    p.add_argument(
+        "--if-missing", action="store_true",
+        help="keep the keys already in --out when they are of this mission and these nodes "
+        "(exit 0); for a compose service that runs at every start",
+    )  # fmt: skip
     p.add_argument("--json", action="store_true", help="print one JSON summary")
+
+
+def _same_roster(path: Path, mission: str, nodes: Mapping[str, str]) -> bool:
+    try:
+        have = json.loads(path.read_text(encoding="utf-8"))
+        roles = {n: e.get("role") for n, e in have.get("nodes", {}).items()}
+    except (OSError, ValueError, AttributeError):
+        return False
+    return bool(have.get("mission") == mission and roles == dict(nodes))
 
 
 def run(args: Any) -> dict[str, Any]:
@@ -241,18 +255,26 @@ def run(args: Any) -> dict[str, Any]:
         if args.world in nodes:
             raise KeysError(f"node {args.world!r} is given twice")
         nodes[args.world] = "world"
-    keys = init_keys(args.out, args.mission, nodes, days=args.days, hosts=args.host)
+    roster = Path(args.out) / "roster.json"
+    kept = bool(args.if_missing and roster.exists())
+    if kept:
+        if not _same_roster(roster, args.mission, nodes):
+            raise KeysError(f"{args.out}: holds keys of another mission or other nodes")
+        keys = MissionKeys(Path(args.out), args.mission, nodes)
+    else:
+        keys = init_keys(args.out, args.mission, nodes, days=args.days, hosts=args.host)
     out = {
         "mission": args.mission,
         "root": str(keys.root),
+        "kept": kept,
         "ca": str(keys.root / "ca.pem"),
         "roster": str(keys.root / "roster.json"),
         "nodes": {n: {"role": r, "bus_config": str(keys.bus_config(n))} for n, r in nodes.items()},
     }
     if not args.json:
-        print(
-            f"swarm keys: mission {args.mission}: CA, roster and {len(nodes)} nodes in {keys.root}"
-        )
+        said = "kept (there already)" if kept else "written"
+        print(f"swarm keys: mission {args.mission}: CA, roster and {len(nodes)} nodes {said} in "
+              f"{keys.root}")  # fmt: skip
         for n, r in nodes.items():
             print(f"  {n:<12} {r:<7} --bus-config {keys.bus_config(n)}")
         print(f"  keep {keys.root / 'ca.key'} off the aircraft")

@@ -178,6 +178,8 @@ def test_every_measurement_lands_once_through_the_containers(composition: dict[s
     ground = composition["ground"]
     assert ground["measurement_ids"] == expected
     assert ground["estimate_version"] >= 2
+    # over mutual TLS with signed payloads (the keys service), nothing was refused
+    assert ground["bad_messages"]["dropped"] == 0
 
 
 def test_a_cut_ground_link_is_relayed_by_the_mesh(composition: dict[str, Any]) -> None:

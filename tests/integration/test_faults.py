@@ -217,7 +217,8 @@ class Mission:
 
     def ground(self, listen: list[str], *, host: str | None = None, name: str = "ground") -> Proc:
         argv = [*PY, "ground", "--mission", MISSION, "--data-dir", str(self.tmp / "ground"),
-                "--database", str(self.database), "--estimate-period", "0.2", "--json"]  # fmt: skip
+                "--database", str(self.database), "--estimate-period", "0.2",
+                "--dashboard", "127.0.0.1:0", "--json"]  # fmt: skip
         for ep in listen:
             argv += ["--listen", ep]
         if self._world_at is None:
@@ -895,7 +896,13 @@ def test_malformed_payloads_on_every_subscribed_key(
         plan_key(m, "mallory"): PlanIntent,  # nobody
     }
     subscriptions = {
-        "ground": [agents_selector(m, "drop"), agents_selector(m, "measurement")],
+        # the ground's service, and its dashboard (agents' states and plans)
+        "ground": [
+            agents_selector(m, "drop"),
+            agents_selector(m, "measurement"),
+            agents_selector(m, "state"),
+            agents_selector(m, "plan"),
+        ],
         **{
             a: [
                 estimate_key(m),

@@ -50,6 +50,26 @@ def test_sim_lands_every_measurement_once_and_relays_a_cut_agent(tmp_path: Path)
     for name in ("report.json", "report.md", "mission.png", "uncertainty.png",
                  "ground/ground.sqlite", "logs/ground.log", "logs/world.log"):  # fmt: skip
         assert (out / name).stat().st_size > 0
+    # secured by default: the run's own keys, mutual TLS, signed payloads, nothing dropped
+    assert rep["security"] == {"secure": True, "links": "mutual TLS", "signed_payloads": True,
+                               "ground_dropped": {}}  # fmt: skip
+    assert (out / "keys" / "roster.json").is_file()
+    assert "security: mutual TLS links, signed payloads" in (out / "report.md").read_text()
+
+
+def test_sim_insecure_says_so(tmp_path: Path) -> None:
+    out = tmp_path / "sim"
+    res = subprocess.run(
+        [sys.executable, "-m", "swarm.cli", "sim", "--agents", "1", "--steps", "1",
+         "--members", "20", "--order", "1", "--startup", "6", "--dashboard", "off",
+         "--insecure", "--out", str(out), "--json"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "WARNING: --insecure: plain TCP links and unsigned payloads" in res.stderr
+    rep = json.loads(res.stdout)
+    assert rep["security"]["secure"] is False and rep["measurements_stored"] == 1
+    assert "security: NONE" in (out / "report.md").read_text()
 
 
 def test_sim_bad_cut_link_is_one_line(tmp_path: Path) -> None:

@@ -101,6 +101,8 @@ function applyLive(live) {
   const bad = live.bad_messages || {};
   $("nbad").textContent = String(bad.total || 0);
   $("nbad").parentElement.classList.toggle("link-lost", (bad.total || 0) > 0);
+  const why = Object.entries(bad.by_reason || {}).map(([k, n]) => `${k}: ${n}`).join(", ");
+  $("nbad").parentElement.title = `payloads the ground dropped${why ? ` (${why})` : ""}: unsigned, forged, replayed or malformed`;
   drawTable(live.agents);
   if (!prev || prev.estimate_version !== live.estimate_version || prev.step !== live.step) {
     refreshEstimateLayers(false);
