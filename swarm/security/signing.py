@@ -29,12 +29,13 @@ counts, by reason:
     signer;
 ``replayed``
     a message older (or newer) than ``window_s`` by the receiver's clock, on a
-    key whose messages are always fresh (state, plans, events, acks, fixes,
-    the clock). An exact repeat of a message already delivered is dropped by
-    the bus's de-duplication of (key, source, sequence) and counted as a
-    duplicate. The ground's estimates, database and commands come from caches
-    and may be old: they carry versions, a content hash and ids that every
-    receiver applies once.
+    key whose messages are always fresh (states, plans, drifter fixes, the
+    clock). An exact repeat of a message already delivered is dropped by the
+    bus's de-duplication of (key, source, sequence) and counted as a
+    duplicate. What the reliable publishers' caches hand to a late joiner may
+    be old, and is idempotent instead: estimates by version, the database by
+    its content hash, commands, drops, measurements and acks by their ids (the
+    ground stores each id once, an agent applies each command once).
 """
 
 from __future__ import annotations
@@ -66,7 +67,10 @@ _SIG = 64
 #: Reasons a receiver drops a payload for (counted like decode errors).
 SIGNATURE_REASONS = ("unsigned", "unknown_signer", "bad_signature", "unauthorized", "replayed")
 #: Topics whose messages may come old from a cache (not held to the time window).
-CACHED_TOPICS = frozenset({Topic.ESTIMATE, Topic.DATABASE, Topic.CHUNK, Topic.COMMAND})
+CACHED_TOPICS = frozenset(
+    {Topic.ESTIMATE, Topic.DATABASE, Topic.CHUNK, Topic.COMMAND, Topic.DROP, Topic.MEASUREMENT,
+     Topic.ACK}
+)  # fmt: skip
 
 
 def _message(key: str, payload: bytes) -> bytes:

@@ -259,3 +259,34 @@ def test_replayed_messages_are_rejected(mission: Mission) -> None:
         assert len(got) == n
     finally:
         tap.close()
+
+
+def test_user_and_password_on_top_of_tls(mission: Mission, keys: Path, tmp_path: Path) -> None:
+    """Zenoh's user/password authentication, set through ``extra``, as docs/security.md shows."""
+    users = tmp_path / "users.txt"
+    users.write_text("uav1:s3cret-uav1\n")
+    base = BusConfig.from_file(keys / "ground" / "bus.json5")
+    auth = {"transport/auth/usrpwd/dictionary_file": str(users)}
+    g_cfg = BusConfig(listen=[mission.ep("ground")], tls=base.tls, signing=base.signing,
+                      extra={**auth, "transport/auth/usrpwd/user": "ground",
+                             "transport/auth/usrpwd/password": "unused"})  # fmt: skip
+    g = BusNode(g_cfg, mission=M, node_id="ground", role="ground")
+    mission.nodes.append(g)
+    got = inbox(g, agents_selector(M, "state"), reliable=False)
+
+    def agent(password: str) -> BusNode:
+        b = BusConfig.from_file(keys / "uav1" / "bus.json5")
+        cfg = BusConfig(connect=[mission.ep("ground")], tls=b.tls, signing=b.signing,
+                        extra={"transport/auth/usrpwd/user": "uav1",
+                               "transport/auth/usrpwd/password": password})  # fmt: skip
+        n = BusNode(cfg, mission=M, node_id="uav1", role="agent")
+        mission.nodes.append(n)
+        return n
+
+    wrong = agent("guess")
+    time.sleep(1.5)
+    assert wrong.link_state("ground") == "lost"
+    wrong.close()
+    right = agent("s3cret-uav1")
+    assert wait(lambda: right.link_state("ground") == "direct")
+    assert wait(lambda: (right.publish(state_key(M, "uav1"), state("uav1")), bool(got))[1])
