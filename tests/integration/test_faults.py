@@ -197,8 +197,18 @@ class Proc:
 class Mission:
     """Command lines of one mission's processes, and every process started (killed at the end)."""
 
-    def __init__(self, tmp: Path, database: Path, steps: int, spawn: Any = None) -> None:
+    def __init__(
+        self, tmp: Path, database: Path, steps: int, spawn: Any = None, *, secure: bool = False
+    ) -> None:
         self.tmp = tmp
+        #: with secure, mission keys: every process on tls/ endpoints with its bus settings
+        self.keys: Path | None = None
+        if secure:
+            from swarm.security import init_keys
+
+            self.keys = tmp / "keys"
+            init_keys(self.keys, MISSION, {"ground": "ground", "world": "world",
+                                           **dict.fromkeys(STARTS, "agent")})  # fmt: skip
         self.database = database
         self.steps = steps
         self.first_step = DB_STEPS - steps
@@ -210,6 +220,10 @@ class Mission:
         self._world_at: tuple[str, str | None] | None = None  # (ground endpoint, host)
 
     def _start(self, name: str, argv: list[str], host: str | None) -> Proc:
+        if self.keys is not None:
+            node = argv[argv.index("--id") + 1] if "--id" in argv else argv[len(PY)]
+            argv = ["tls/" + a[4:] if a.startswith("tcp/") else a for a in argv]
+            argv += ["--bus-config", str(self.keys / node / "bus.json5")]
         spawn = None if host is None else (lambda *a, **k: self._spawn(host, *a, **k))
         p = Proc(name, argv, self.logs, spawn=spawn)
         self.procs.append(p)
@@ -609,7 +623,9 @@ def agent_crash(database: Path, tmp_path_factory: pytest.TempPathFactory) -> dic
 
     steps, k = 8, 3
     tmp = tmp_path_factory.mktemp("agent-crash")
-    mission = Mission(tmp, database, steps)
+    # secured, as missions run by default: the restarted agent gets its peer's drops and
+    # its acks back from the publishers' caches through signature and freshness checks
+    mission = Mission(tmp, database, steps, secure=True)
     p_ground, p1, p2 = free_ports(3)
     proxy = None
     try:
@@ -650,6 +666,7 @@ def agent_crash(database: Path, tmp_path_factory: pytest.TempPathFactory) -> dic
 
 def test_killed_agent_resumes_and_every_measurement_lands_once(agent_crash: dict[str, Any]) -> None:
     r = agent_crash
+    assert r["summary"]["bad_messages"]["dropped"] == 0  # nothing refused by the secured ground
     mission, k, pending = r["mission"], r["k"], r["pending"]
     before, after = r["flown_before"], r["flown_after"]
     print(

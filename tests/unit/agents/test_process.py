@@ -136,8 +136,9 @@ def test_check_passes_with_a_ground_and_an_ardupilot_and_names_what_fails(
         rc, out, err = _check(cfg_file)
     assert rc == 0, (out, err)
     by_name = {c["check"]: c for c in out["checks"]}
-    assert set(by_name) == {"settings", "data_dir", "bus", "clock", "autopilot"}
+    assert set(by_name) == {"settings", "data_dir", "security", "bus", "clock", "autopilot"}
     assert all(c["ok"] for c in out["checks"]), out
+    assert by_name["security"]["ok"] == "warn"  # a plain bus works, and is said to be unsafe
     assert "ardupilot" in by_name["autopilot"]["detail"]
     assert "reached (direct)" in by_name["bus"]["detail"]
     # nothing listening: the ground and the autopilot are named as the failures
