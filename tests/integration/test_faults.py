@@ -207,7 +207,7 @@ class Mission:
             from swarm.security import init_keys
 
             self.keys = tmp / "keys"
-            init_keys(self.keys, MISSION, {"ground": "ground", "world": "world",
+            init_keys(self.keys, MISSION, {"ground": "ground", "world": "world", "obs": "monitor",
                                            **dict.fromkeys(STARTS, "agent")})  # fmt: skip
         self.database = database
         self.steps = steps
@@ -324,8 +324,12 @@ def loopback(port: int) -> str:
 class Observer:
     """This module run as a script: prints what reaches one router (states, estimate versions)."""
 
-    def __init__(self, endpoint: str, logs: Path, *, spawn: Any = None) -> None:
+    def __init__(
+        self, endpoint: str, logs: Path, *, spawn: Any = None, keys: Path | None = None
+    ) -> None:
         argv = [sys.executable, "-m", "tests.integration.test_faults", "observe", endpoint, MISSION]
+        if keys is not None:  # a secured mission: TLS as the monitor "obs", envelopes opened
+            argv.append(str(keys))
         self.err = (logs / "observer.log").open("wb")
         kw: dict[str, Any] = {"stdout": subprocess.PIPE, "stderr": self.err, "cwd": ROOT}
         if spawn is None:
@@ -364,26 +368,50 @@ class Observer:
         self.err.close()
 
 
-def _observe_main(endpoint: str, mission: str) -> int:
+def _observe_main(endpoint: str, mission: str, keys: str | None = None) -> int:
     import zenoh
     import zenoh.ext as zext
 
     conf = zenoh.Config()
-    for path, value in (
+    settings: list[tuple[str, Any]] = [
         ("mode", "client"),
         ("connect/endpoints", [endpoint]),
         ("scouting/multicast/enabled", False),
         ("transport/shared_memory/enabled", False),
         ("connect/timeout_ms", int(WAIT_S * 1000)),  # retry until the router listens
-    ):
+    ]
+    verifier = None
+    if keys is not None:
+        from swarm.security import Roster, Verifier
+
+        k = Path(keys)
+        tls = "transport/link/tls"
+        settings += [
+            (f"{tls}/root_ca_certificate", str(k / "ca.pem")),
+            (f"{tls}/connect_certificate", str(k / "obs" / "tls.pem")),
+            (f"{tls}/connect_private_key", str(k / "obs" / "tls.key")),
+            (f"{tls}/enable_mtls", True),
+            (f"{tls}/verify_name_on_connect", False),
+        ]
+        verifier = Verifier(Roster.load(k / "roster.json"))
+    for path, value in settings:
         conf.insert_json5(path, json.dumps(value))
     out: queue.Queue[dict[str, Any]] = queue.Queue()
 
+    def body(sample: zenoh.Sample) -> bytes:
+        raw = sample.payload.to_bytes()
+        if verifier is None:
+            return raw
+        try:
+            return verifier.open(str(sample.key_expr), raw)[1]
+        except Exception:  # reported as a bad line by the decoder below
+            return b""
+
     def on_state(sample: zenoh.Sample) -> None:
-        out.put({"t": time.time(), "kind": "state", "payload": sample.payload.to_bytes()})
+        out.put({"t": time.time(), "kind": "state", "payload": body(sample)})
 
     def on_estimate(sample: zenoh.Sample) -> None:
-        out.put({"t": time.time(), "kind": "estimate", "payload": sample.payload.to_bytes()})
+        out.put({"t": time.time(), "kind": "estimate", "payload": body(sample)})
 
     with zenoh.open(conf) as session:
         session.declare_subscriber(agents_selector(mission, "state"), on_state)
@@ -493,9 +521,10 @@ def test_cut_ground_link_relays_through_the_peer(
     net.link("a", "b", "10.77.3.0/30")
 
     def ep(host: str, peer: str, port: int) -> str:
-        return f"tcp/{net.address(host, peer)}:{port}"
+        return f"tcp/{net.address(host, peer)}:{port}"  # tls/ for the processes (secure)
 
-    mission = Mission(tmp_path, database, steps, spawn=net.popen)
+    # secured, as missions run by default: relayed data is checked end to end
+    mission = Mission(tmp_path, database, steps, spawn=net.popen, secure=True)
     obs = None
     try:
         ground = mission.ground([ep("g", "a", 7447), ep("g", "b", 7447)], host="g")
@@ -513,8 +542,9 @@ def test_cut_ground_link_relays_through_the_peer(
         )
         uav1.wait_ready()
         obs = Observer(
-            "tcp/127.0.0.1:7448", mission.logs, spawn=lambda argv, **k: net.popen("a", argv, **k)
-        )
+            "tls/127.0.0.1:7448", mission.logs, spawn=lambda argv, **k: net.popen("a", argv, **k),
+            keys=mission.keys,
+        )  # fmt: skip
         obs.wait(
             lambda ls: any(x.get("agent") == "uav1" and x["link"] == "direct" for x in ls),
             "state of uav1 with a direct ground link",
@@ -576,6 +606,9 @@ def test_cut_ground_link_relays_through_the_peer(
     expected = mission.expected_ids({"uav1": range(steps), "uav2": range(steps)})
     assert summary["measurement_ids"] == expected
     assert_exactly_once(rows, expected, mission.first_step)
+    # everything relayed through B verified at the ground: signed by A, nothing refused
+    assert summary["bad_messages"]["dropped"] == 0
+    assert not [x for x in obs.lines if x["kind"] == "bad"]
     # the direct path is back, and stays
     assert t_direct - t_restore < 10.0
     assert {x["link"] for x in obs.states("uav1") if x["t"] > t_direct} == {"direct"}
@@ -1001,8 +1034,8 @@ def test_malformed_payloads_on_every_subscribed_key(
 
 
 if __name__ == "__main__":
-    if len(sys.argv) == 4 and sys.argv[1] == "observe":
-        sys.exit(_observe_main(sys.argv[2], sys.argv[3]))
+    if len(sys.argv) in (4, 5) and sys.argv[1] == "observe":
+        sys.exit(_observe_main(sys.argv[2], sys.argv[3], *sys.argv[4:5]))
     if len(sys.argv) == 5 and sys.argv[1] == "publish":
         sys.exit(_publish_main(sys.argv[2], sys.argv[3], int(sys.argv[4])))
     sys.exit(
