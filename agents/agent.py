@@ -205,7 +205,9 @@ class Agent:
         self.estimate: FloodEstimate | None = None
         self.peers: dict[str, tuple[AgentState, float]] = {}
         self.drops: dict[str, dict[int, tuple[int, int]]] = {}  # id -> {database step: cell}
-        self.origins: dict[str, tuple[int, int]] = {}  # where peers were before their first drop
+        # where peers were before their first drop, in metres: a peer's state can come before
+        # this agent has the database whose grid turns metres into cells
+        self.origins: dict[str, tuple[float, float]] = {}
         self.estimates: list[FloodEstimate] = []  # the latest few, by version
         self.cell: tuple[int, int] = (int(cfg.start_cell[0]), int(cfg.start_cell[1]))
         self.done_step = -1
@@ -228,6 +230,7 @@ class Agent:
         self.pending: list[tuple[int, DropEvent, float]] = []
         self._last_read_try: dict[str, float] = {}
         self.late_drops = 0
+        self.planning_errors = 0  # steps planned alone, here, because the joint plan failed
         #: (mission s, x m, y m) of the vehicle every 2 mission s
         self.track: list[tuple[float, float, float]] = []
         #: events sent (or re-sent) while the ground was reached only through a peer
@@ -516,8 +519,7 @@ class Agent:
             with self._lock:
                 self.peers[msg.agent] = (msg, self.clock())
                 if msg.mode == "idle":
-                    hx, hy = self._spacing()
-                    self.origins[msg.agent] = (int(msg.y_m // hy), int(msg.x_m // hx))
+                    self.origins[msg.agent] = (float(msg.x_m), float(msg.y_m))
 
     def _on_drop(self, key: str, msg: Message) -> None:
         if isinstance(msg, DropEvent):
@@ -671,10 +673,21 @@ class Agent:
             if agent == self.id:
                 return self.cell
             if agent in self.origins:
-                return self.origins[agent]
-            st = self.peers[agent][0]
+                x, y = self.origins[agent]
+            else:
+                st = self.peers[agent][0]
+                x, y = st.x_m, st.y_m
+        return self._cell_of(x, y)
+
+    def _cell_of(self, x_m: float, y_m: float) -> tuple[int, int]:
+        """The database grid's cell under (x, y) metres, clipped to the grid (a peer
+        reported just outside it is planned from the edge, not refused)."""
         hx, hy = self._spacing()
-        return (int(st.y_m // hy), int(st.x_m // hx))
+        r, c = int(y_m // hy), int(x_m // hx)
+        if self.db is not None:
+            r = min(max(r, 0), self.db.grid.ny - 1)
+            c = min(max(c, 0), self.db.grid.nx - 1)
+        return (r, c)
 
     def _estimate_for(self, step: int) -> FloodEstimate | None:
         """The newest estimate published before planning step ``step`` began.
@@ -827,7 +840,13 @@ class Agent:
     # ------------------------------------------------------------------ one step
     def start_step(self, step: int) -> None:
         """Plan step ``step``, announce the intent and send the vehicle to the drop cell."""
-        cell, team, cells = self.plan(step)
+        try:
+            cell, team, cells = self.plan(step)
+        except SwarmError as exc:  # a bad input to the planner must not end the mission
+            self.planning_errors += 1
+            log.error("agent %s: step %d: planning failed, measuring where it is: %s",
+                      self.id, step, exc)  # fmt: skip
+            cell, team, cells = self.cell, [self.id], np.array([[self.cell]], dtype=np.int64)
         t = self.cfg.first_step + step
         route = self._plan_leg(step, t, cell) if self.db is not None else []
         now = self.clock()

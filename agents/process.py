@@ -286,6 +286,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 "estimate_version": agent.estimate.version if agent.estimate else 0,
                 "coverage": agent.coverage,
                 "late_drops": agent.late_drops,
+                "planning_errors": agent.planning_errors,
                 "skipped_steps": agent.skipped_steps,
                 "clock_changes": agent.clock_changes,
                 "relayed_sent": agent.relayed_sent,

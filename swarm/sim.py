@@ -549,6 +549,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     (out / "report.md").write_text(md)
     if not args.json:
         print(md, end="")
+    crashed = {a: procs[a][0].returncode for a in ids if procs[a][0].returncode}
+    if crashed:  # name the agent and its last words before counting what it did not deliver
+        a, rc = next(iter(sorted(crashed.items())))
+        log_path = logs / f"{a}.log"
+        tail = log_path.read_text(errors="replace").strip().splitlines()[-1:]
+        raise SimError(
+            f"{', '.join(sorted(crashed))} exited early: {a} with {rc}: {' '.join(tail)} "
+            f"(see {log_path})"
+        )
     if not report["exactly_once"]:
         missing = report["missing"]
         raise SimError(
@@ -670,6 +679,7 @@ def _report(
                 "flooded_cells_inspected": legs[a].get("flooded_cells"),
                 "straight_flooded_cells": legs[a].get("straight_flooded_cells"),
                 "late_drops": r.get("late_drops"),
+                "planning_errors": r.get("planning_errors"),
                 "link_log": r.get("link_log", []),
             }
             for a, r in agent_reports.items()

@@ -379,3 +379,65 @@ def test_state_names_the_relay_and_plans_carry_the_route(
     )
     _advance(clock, ground, agents, clock.t + 1.0)
     assert states and states[-1].link == "relayed" and states[-1].relay == "uav2"
+
+
+def test_a_peer_heard_before_the_database_is_placed_on_the_database_grid(
+    tmp_path: Path, database: Path, world: World
+) -> None:
+    """A peer's idle state can come before the database; its start is kept in metres (CI saw
+    agents planning from "cell (705, 100)" of a 50x50 map and exiting)."""
+    from swarm.bus.keys import database_key, state_key
+    from swarm.bus.node import SequenceCounter, database_chunks, serve_database
+    from swarm.messages import AgentState
+
+    clock = Clock()
+    bus = MemoryBus()
+    ground = bus.transport("ground", mission=MISSION, role="ground")
+    sensor = LocalWorldSensor(world, epoch=clock.t + 100.0, time_scale=1.0)
+    cfg = AgentConfig(
+        agent_id="uav1", start_cell=(20, 10), data_dir=tmp_path / "a", epoch=clock.t + 100.0
+    )
+    agent = Agent(bus.transport("uav1", mission=MISSION), cfg, sensor, clock=clock)
+    agent.start()
+    assert agent.db is None
+    peer = bus.transport("uav2", mission=MISSION)
+    peer.publish(state_key(MISSION, "uav2"), AgentState(
+        src="uav2", seq=1, time=clock.t, mission=MISSION, agent="uav2", x_m=100.9, y_m=704.9,
+        alt_m=0.0, vx_mps=0.0, vy_mps=0.0, battery=1.0, mode="idle", link="direct",
+        estimate_version=0, queue_depth=0, plan_step=0,
+    ))  # fmt: skip
+    announce, chunks = database_chunks(
+        database.read_bytes(), src="ground", mission=MISSION, version=1, seq=SequenceCounter()
+    )
+    ground.publish_reliable(database_key(MISSION), announce)
+    serve_database(ground, chunks)
+    clock.t += 2.5
+    agent.tick()
+    assert agent.db is not None
+    g = agent.db.grid
+    want = (int(704.9 // abs(g.dy_m)), int(100.9 // abs(g.dx_m)))
+    assert 0 <= want[0] < g.ny and 0 <= want[1] < g.nx
+    assert agent._position("uav2", cfg.first_step) == want
+    _cell, team, cells = agent.plan(0)  # the joint plan from there: no error
+    assert team == ["uav1", "uav2"] and cells.shape[0] == 2
+    assert agent.planning_errors == 0
+
+
+def test_a_failing_plan_is_logged_and_the_agent_measures_where_it_is(
+    tmp_path: Path, database: Path, world: World, caplog: pytest.LogCaptureFixture
+) -> None:
+    from swarm.errors import InputError
+
+    clock = Clock()
+    _bus, store, ground, agents = _mission(tmp_path, database, clock, ["uav1"], world)
+    a = agents["uav1"]
+
+    def broken(step: int) -> Any:
+        raise InputError("UAV cell (row 705, col 100) is outside the 50x50 map")
+
+    a.plan = broken  # type: ignore[method-assign]
+    with caplog.at_level(logging.ERROR, logger="agents.agent"):
+        _advance(clock, ground, agents, clock.t + 6.0)
+    assert a.finished() and a.planning_errors == 4
+    assert store.counts(MISSION).measurements == 4  # every step still measured
+    assert "planning failed, measuring where it is" in caplog.text
