@@ -710,8 +710,13 @@ def test_killed_agent_resumes_and_every_measurement_lands_once(agent_crash: dict
     assert ("drop", f"uav2-d{k}") in {(kind, i) for kind, i, _ in pending}, pending
     assert before == list(range(k + 1))
     # resumed from the progress file: no step flown twice, on to the last step; the steps
-    # skipped are those it was down for (a restart takes 1 to 3 s on 2 cores)
-    assert after == list(range(after[0], mission.steps)) and k < after[0] <= k + 3, after
+    # skipped are those it was down for (a restart takes 1 to 3 s on 2 quiet cores, more on
+    # busy ones): it flies the first step that starts once it is up, or the next (it listens
+    # for its peers' states first)
+    up = next((s for s in range(mission.steps) if mission.step_start(s) >= r["t_ready"]), None)
+    assert after, f"the restarted agent flew no step (up at step {up})"
+    assert after == list(range(after[0], mission.steps)) and k < after[0], after
+    assert up is None or after[0] <= up + 1, (after, up)
     expected = mission.expected_ids({"uav1": range(mission.steps), "uav2": before + after})
     assert r["summary"]["measurement_ids"] == expected
     assert_exactly_once(r["rows"], expected, mission.first_step)
