@@ -3,7 +3,14 @@
 from swarm.geodesic.cost import ClassCosts, build_cost_map
 from swarm.geodesic.eikonal import EikonalResult, directional_metric, solve_eikonal
 from swarm.geodesic.maps import FloodMap, load_bundled_map, load_flood_map, write_two_mask_geotiff
-from swarm.geodesic.paths import GeodesicPath, geodesic_path, path_cost, straight_path
+from swarm.geodesic.paths import (
+    GeodesicPath,
+    geodesic_between,
+    geodesic_path,
+    graph_path,
+    path_cost,
+    straight_path,
+)
 
 __all__ = [
     "ClassCosts",
@@ -12,7 +19,9 @@ __all__ = [
     "GeodesicPath",
     "build_cost_map",
     "directional_metric",
+    "geodesic_between",
     "geodesic_path",
+    "graph_path",
     "load_bundled_map",
     "load_flood_map",
     "path_cost",

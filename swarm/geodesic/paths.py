@@ -14,7 +14,14 @@ from numpy.typing import ArrayLike, NDArray
 from swarm.errors import GeodesicError, InputError
 from swarm.geodesic import _path_kernels
 
-__all__ = ["GeodesicPath", "geodesic_path", "path_cost", "straight_path"]
+__all__ = [
+    "GeodesicPath",
+    "geodesic_between",
+    "geodesic_path",
+    "graph_path",
+    "path_cost",
+    "straight_path",
+]
 
 
 @dataclass(frozen=True)
@@ -161,3 +168,134 @@ def straight_path(
     length = float(np.hypot((pts[1, 1] - pts[0, 1]) * hx, (pts[1, 0] - pts[0, 0]) * hy))
     c = path_cost(cost, (hx, hy), pts)[0] if cost is not None else float("nan")
     return GeodesicPath(pts, length, c)
+
+
+#: Moves of the 16-neighbour graph (:func:`graph_path`): the 8 neighbours and the 8 knight moves.
+_MOVES16 = np.array(
+    [(0, 1), (1, 0), (0, -1), (-1, 0), (1, 1), (1, -1), (-1, 1), (-1, -1),
+     (1, 2), (2, 1), (-1, 2), (-2, 1), (1, -2), (2, -1), (-1, -2), (-2, -1)],
+    dtype=np.int64,
+)  # fmt: skip
+
+
+def graph_path(
+    cost: NDArray[np.float64],
+    spacing: tuple[float, float],
+    start: ArrayLike,
+    end: ArrayLike,
+    *,
+    margin: int = 12,
+    box: tuple[int, int, int, int] | None = None,
+) -> GeodesicPath:
+    """Shortest path over the 16-neighbour graph of cell centres, pulled tight.
+
+    Each move's weight is its length times the mean cost of the cells it
+    crosses (sampled at the quarter points, which are exactly those cells for
+    these moves). Searched in the box spanned by ``start`` and ``end`` plus
+    ``margin`` cells (or ``box`` = (r0, r1, c0, c1), inclusive), then refined
+    like :func:`geodesic_path`. Independent of any cost field: the fallback
+    where backtracking a field misses the geodesic (bilinear interpolation of
+    the field across a sharp cost edge can steer the walk off the best gap).
+
+    Raises
+    ------
+    GeodesicError
+        ``end`` cannot be reached from ``start`` inside the box.
+    """
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    c = np.ascontiguousarray(cost, dtype=np.float64)
+    ny, nx = c.shape
+    a = np.rint(np.asarray(start, dtype=np.float64)).astype(np.int64)
+    b = np.rint(np.asarray(end, dtype=np.float64)).astype(np.int64)
+    if box is None:
+        r0 = max(min(a[0], b[0]) - margin, 0)
+        r1 = min(max(a[0], b[0]) + margin, ny - 1)
+        c0 = max(min(a[1], b[1]) - margin, 0)
+        c1 = min(max(a[1], b[1]) + margin, nx - 1)
+    else:
+        r0, r1, c0, c1 = (int(v) for v in box)
+    w = c[r0 : r1 + 1, c0 : c1 + 1]
+    h, wd = w.shape
+    hx, hy = float(spacing[0]), float(spacing[1])
+    rr, cc = np.mgrid[0:h, 0:wd]
+    src_all, dst_all, wt_all = [], [], []
+    for dr, dc in _MOVES16:
+        r2, c2 = rr + dr, cc + dc
+        ok = (r2 >= 0) & (r2 < h) & (c2 >= 0) & (c2 < wd)
+        acc = np.zeros(ok.sum())
+        for t in (0.125, 0.375, 0.625, 0.875):
+            ri = np.floor(rr[ok] + t * dr + 0.5).astype(np.int64)
+            ci = np.floor(cc[ok] + t * dc + 0.5).astype(np.int64)
+            acc += w[ri, ci]
+        wt = 0.25 * acc * float(np.hypot(dc * hx, dr * hy))
+        fin = np.isfinite(wt)
+        src_all.append((rr[ok] * wd + cc[ok])[fin])
+        dst_all.append((r2[ok] * wd + c2[ok])[fin])
+        wt_all.append(wt[fin])
+    g = csr_matrix(
+        (np.concatenate(wt_all), (np.concatenate(src_all), np.concatenate(dst_all))),
+        shape=(h * wd, h * wd),
+    )
+    ia = (a[0] - r0) * wd + (a[1] - c0)
+    ib = (b[0] - r0) * wd + (b[1] - c0)
+    dist, pred = dijkstra(g, indices=int(ia), return_predecessors=True)
+    if not np.isfinite(dist[ib]):
+        raise GeodesicError(
+            f"no path from (row {a[0]}, col {a[1]}) to (row {b[0]}, col {b[1]}) in the search box"
+        )
+    nodes = [int(ib)]
+    while nodes[-1] != ia:
+        nodes.append(int(pred[nodes[-1]]))
+    idx = np.array(nodes[::-1])
+    pts = np.column_stack([idx // wd + r0, idx % wd + c0]).astype(np.float64)
+    pts[0] = np.asarray(start, dtype=np.float64)
+    pts[-1] = np.asarray(end, dtype=np.float64)
+    if len(pts) > 2:
+        pts = _path_kernels.refine_polyline(c, hx, hy, np.ascontiguousarray(pts), 8, 0.5)
+    cst, length = path_cost(c, (hx, hy), pts)
+    return GeodesicPath(pts, length, cst)
+
+
+def geodesic_between(
+    field_a: NDArray[np.float64],
+    field_b: NDArray[np.float64],
+    spacing: tuple[float, float],
+    a: ArrayLike,
+    b: ArrayLike,
+    cost: NDArray[np.float64],
+    *,
+    tol: float = 0.01,
+) -> GeodesicPath:
+    """The geodesic from source ``a`` to source ``b`` when both fields are known.
+
+    Backtracks both ways (down ``field_b`` from ``a``, down ``field_a`` from
+    ``b``) and keeps the cheaper path. When that still costs more than
+    ``(1 + tol)`` times the geodesic distance (the mean of ``field_a[b]`` and
+    ``field_b[a]``), a 16-neighbour graph search over the box the two walks
+    span (:func:`graph_path`) gets its chance too. On 1100 legs of the bundled
+    Florence map this took the worst leg from 12.6 % over the distance to
+    1.4 % (docs/coverage-results.md).
+    """
+    ra = np.asarray(a, dtype=np.float64)
+    rb = np.asarray(b, dtype=np.float64)
+    fwd = geodesic_path(field_b, spacing, ra, rb, cost=cost)
+    back = geodesic_path(field_a, spacing, rb, ra, cost=cost).reversed()
+    best = fwd if fwd.cost <= back.cost else back
+    ia = tuple(np.rint(ra).astype(np.int64))
+    ib = tuple(np.rint(rb).astype(np.int64))
+    d = 0.5 * (float(field_a[ib]) + float(field_b[ia]))
+    if best.cost > d * (1.0 + tol):
+        both = np.vstack([fwd.points, back.points])
+        lo = np.floor(both.min(axis=0)).astype(np.int64) - 4
+        hi = np.ceil(both.max(axis=0)).astype(np.int64) + 4
+        ny, nx = cost.shape
+        box = (max(lo[0], 0), min(hi[0], ny - 1), max(lo[1], 0), min(hi[1], nx - 1))
+        try:
+            alt = graph_path(cost, spacing, ra, rb, box=box)
+        except GeodesicError:
+            return best
+        if alt.cost < best.cost:
+            best = alt
+    return best

@@ -31,7 +31,7 @@ from swarm.geodesic import _path_kernels
 from swarm.geodesic.cost import ClassCosts, build_cost_map
 from swarm.geodesic.eikonal import Mode, solve_eikonal
 from swarm.geodesic.maps import FloodMap
-from swarm.geodesic.paths import GeodesicPath, geodesic_path, straight_path
+from swarm.geodesic.paths import GeodesicPath, geodesic_between, straight_path
 from swarm.routing.tsp import TourResult, solve_tsp
 
 __all__ = [
@@ -182,7 +182,7 @@ def geodesic_legs(
         b = int(order[(k + 1) % len(order)])
         if a == b:
             continue
-        legs.append(geodesic_path(u[a], spacing, points[b], points[a], cost=cost).reversed())
+        legs.append(geodesic_between(u[a], u[b], spacing, points[a], points[b], cost))
     return legs
 
 

@@ -34,6 +34,25 @@ def _stats(v: list[float]) -> dict[str, float]:
     return {"median": float(med), "q1": float(q1), "q3": float(q3)}
 
 
+def _ratio_ci90(a: list[float], b: list[float], n: int = 2000) -> list[float] | None:
+    """90 % bootstrap interval of median(a) / median(b), resampling seeds in pairs.
+
+    Twenty seeds leave the ratio of medians uncertain by several tenths: a
+    target such as 5x is met or missed within this interval, not at a point.
+    """
+    x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if len(x) < 2:
+        return None
+    idx = np.random.default_rng(12345).integers(0, len(x), size=(n, len(x)))
+    den = np.median(y[idx], axis=1)
+    ok = den > 0
+    if not ok.any():
+        return None
+    r = np.median(x[idx], axis=1)[ok] / den[ok]
+    lo, hi = np.percentile(r, [5, 95])
+    return [float(lo), float(hi)]
+
+
 def _median_ratio(a: list[float], b: list[float]) -> float | None:
     """Median over seeds of a[i] / b[i] (seeds where b[i] > 0)."""
     r = [x / y for x, y in zip(a, b, strict=True) if y > 0]
@@ -126,6 +145,7 @@ def run_experiment(
                 "continuous": {"coverage_pct": cc, "distance_cells": cd},
                 "discrete": {"coverage_pct": dc, "distance_cells": dd},
                 "coverage_ratio": cc["median"] / dc["median"] if dc["median"] > 0 else None,
+                "coverage_ratio_ci90": _ratio_ci90(r["cont_cov"], r["disc_cov"]),
                 "distance_ratio": cd["median"] / dd["median"] if dd["median"] > 0 else None,
                 "all_optimal": bool(all(r["optimal"])),
                 # the same seed's two routes compared, then the median over seeds
@@ -151,6 +171,7 @@ def run_experiment(
         d20 = by_k[20]["discrete"]
         out["matched_k10_vs_k20"] = {
             "coverage_ratio": c10["coverage_pct"]["median"] / d20["coverage_pct"]["median"],
+            "coverage_ratio_ci90": _ratio_ci90(per[10]["cont_cov"], per[20]["disc_cov"]),
             "distance_ratio": c10["distance_cells"]["median"] / d20["distance_cells"]["median"],
             "coverage_ratio_per_seed_median": _median_ratio(
                 per[10]["cont_cov"], per[20]["disc_cov"]
@@ -197,16 +218,21 @@ def markdown_table(res: dict[str, Any]) -> str:
         return f"{s['median']:.{nd}f} [{s['q1']:.{nd}f}, {s['q3']:.{nd}f}]"
 
     lines = [
-        f"Map `{Path(res['map']).name}`, {res['n_flooded']} flooded cells, {res['seeds']} seeds; median [IQR].",
+        f"Map `{Path(res['map']).name}`, {res['n_flooded']} flooded cells, {res['seeds']} seeds; median [IQR]; "
+        "coverage ratio of medians with its 90 % bootstrap interval over seeds.",
         "",
         "| K | initial % | covered % continuous | covered % discrete | ratio | per-seed ratio | distance continuous (cells) | distance discrete (cells) | ratio | per-seed ratio |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
+
+    def ci(v: list[float] | None) -> str:
+        return f" ({v[0]:.2f}-{v[1]:.2f})" if v else ""
+
     for row in res["table"]:
         cr = row["coverage_ratio"]
         lines.append(
             f"| {row['k']} | {row['initial_pct']:.2f} | {f(row['continuous']['coverage_pct'], 2)} | "
-            f"{f(row['discrete']['coverage_pct'], 2)} | {cr:.2f}x | {row['coverage_ratio_per_seed_median']:.2f}x | "
+            f"{f(row['discrete']['coverage_pct'], 2)} | {cr:.2f}x{ci(row.get('coverage_ratio_ci90'))} | {row['coverage_ratio_per_seed_median']:.2f}x | "
             f"{f(row['continuous']['distance_cells'], 0)} | "
             f"{f(row['discrete']['distance_cells'], 0)} | {row['distance_ratio']:.2f}x | {row['distance_ratio_per_seed_median']:.2f}x |"
             if cr is not None
@@ -216,7 +242,7 @@ def markdown_table(res: dict[str, Any]) -> str:
         m = res["matched_k10_vs_k20"]
         lines += [
             "",
-            f"Matched distance, continuous K=10 vs discrete K=20: {m['coverage_ratio']:.2f}x the coverage at {m['distance_ratio']:.2f}x the distance "
+            f"Matched distance, continuous K=10 vs discrete K=20: {m['coverage_ratio']:.2f}x{ci(m.get('coverage_ratio_ci90'))} the coverage at {m['distance_ratio']:.2f}x the distance "
             f"(ratio of medians; median of per-seed ratios: {m['coverage_ratio_per_seed_median']:.2f}x at {m['distance_ratio_per_seed_median']:.2f}x).",
         ]
     if "budgeted" in res:

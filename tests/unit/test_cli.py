@@ -236,6 +236,9 @@ def test_experiment_command_on_a_small_map(maps: dict[str, Path], tmp_path: Path
         # a route through K checkpoints in flooded cells covers at least those
         n_flooded = res["n_flooded"]
         assert disc["coverage_pct"]["q1"] >= 100.0 * k / n_flooded - 1e-9
+        lo, hi = rows[k]["coverage_ratio_ci90"]  # the bootstrap interval holds the ratio
+        assert lo <= rows[k]["coverage_ratio"] <= hi
+    assert "90 % bootstrap interval" in (out / "table.md").read_text()
     # more checkpoints: longer routes
     assert (
         rows[4]["discrete"]["distance_cells"]["median"]

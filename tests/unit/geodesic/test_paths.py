@@ -226,3 +226,55 @@ def test_path_cost_of_a_diagonal_polyline() -> None:
     # a zero-length segment adds nothing
     c3, l3 = path_cost(cost, (1.0, 1.0), [(0.0, 0.0), (0.0, 0.0), (4.0, 4.0)])
     assert (c3, l3) == pytest.approx((c, length))
+
+
+# --------------------------------------------------------------------------- both fields, graph fallback
+
+
+def test_graph_path_constant_medium_is_the_straight_segment() -> None:
+    from swarm.geodesic import graph_path
+
+    cost = np.ones((60, 60))
+    a, b = np.array([10.0, 5.0]), np.array([47.0, 52.0])
+    path = graph_path(cost, (2.0, 3.0), a, b)
+    straight = np.hypot((b[1] - a[1]) * 2.0, (b[0] - a[0]) * 3.0)
+    assert path.length_m == pytest.approx(straight, rel=1e-3)
+    assert path.cost == pytest.approx(straight, rel=1e-3)
+    assert np.array_equal(path.points[0], a) and np.array_equal(path.points[-1], b)
+
+
+def test_graph_path_goes_through_the_gap_and_refuses_a_closed_wall() -> None:
+    from swarm.errors import GeodesicError
+    from swarm.geodesic import graph_path
+
+    n = 120
+    cost = np.ones((n, n))
+    cost[60, :] = np.inf
+    cost[60, 90] = 1.0
+    path = graph_path(cost, (1.0, 1.0), (100.0, 60.0), (20.0, 70.0), margin=40)
+    via_gap = np.hypot(60 - 20, 90 - 70) + np.hypot(100 - 60, 60 - 90)
+    assert path.cost == pytest.approx(via_gap, rel=1e-2)
+    cost[60, 90] = np.inf
+    with pytest.raises(GeodesicError, match="no path"):
+        graph_path(cost, (1.0, 1.0), (100.0, 60.0), (20.0, 70.0), margin=40)
+
+
+def test_between_two_sources_is_the_cheaper_walk_or_the_graph_path() -> None:
+    """A real leg of the bundled Florence map where backtracking one field crosses the dry
+    gap between two flood patches at the wrong place: 12.6 % over the geodesic distance."""
+    from swarm.geodesic import build_cost_map, geodesic_between, load_bundled_map
+
+    fmap = load_bundled_map()
+    cost = build_cost_map(fmap.flooded, fmap.water, fmap.nodata)
+    sp = (float(fmap.cell_size_m[0]), float(fmap.cell_size_m[1]))
+    a, b = (237, 412), (242, 404)
+    ua, ub = solve_eikonal(cost, [a, b], spacing=sp).u
+    d = 0.5 * (ua[b] + ub[a])
+    walked = geodesic_path(ua, sp, b, a, cost=cost)
+    assert walked.cost > 1.1 * d  # the failure this guards against
+    best = geodesic_between(ua, ub, sp, a, b, cost)
+    # 1.4 % over d here; a brute force over two bend points on a quarter-cell lattice finds
+    # nothing cheaper (795 vs 787 m), so the rest is the field's own error on 200 m cells
+    assert best.cost <= 1.02 * d
+    assert np.allclose(best.points[0], a) and np.allclose(best.points[-1], b)
+    assert best.cost == pytest.approx(path_cost(cost, sp, best.points)[0])
