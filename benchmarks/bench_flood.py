@@ -27,7 +27,10 @@ Tools and how each takes the case:
     open ones. Depth per cell (row ``anuga``): the mean of the centroid
     depths of the cell's 4 triangles, i.e. its water volume / area, as our
     finite-volume depth; row ``anuga-pt``: ANUGA's point interpolation
-    ``height.get_values(interpolation_points=cell centres)``.
+    ``height.get_values(interpolation_points=cell centres)``. Rows
+    ``anuga-free`` and ``anuga-free-pt``: the same with the open sides as a
+    free overfall (a Dirichlet edge with the stage 10 m below the lowest bed),
+    which drains like Landlab's dry boundary nodes instead of backing up.
 
 Reported per tool and size: run time (setup and output sampling excluded;
 median of ``--repeat`` runs after one warm-up run when a run takes under
@@ -253,7 +256,15 @@ def _run_landlab(setup: FloodSetup) -> _Once:
 
 
 # -------------------------------------------------------------------- anuga
-def _run_anuga(setup: FloodSetup) -> _Once:
+def _run_anuga_free(setup: FloodSetup) -> _Once:
+    """ANUGA with a free overfall at the open edge(s) (see :func:`_run_anuga`)."""
+    return _run_anuga(setup, outflow="free")
+
+
+def _run_anuga(setup: FloodSetup, outflow: str = "transmissive") -> _Once:
+    """ANUGA DE0 on the case. ``outflow``: ``transmissive`` copies the interior stage
+    at the open edge (the water backs up there); ``free`` is a Dirichlet edge with the
+    stage far below the bed, a free overfall into dry ground like Landlab's dry node."""
     import anuga
     from scipy.interpolate import RegularGridInterpolator
 
@@ -283,7 +294,9 @@ def _run_anuga(setup: FloodSetup) -> _Once:
     anuga.Rate_operator(domain, rate=rain_rate(setup).ravel()[cell].copy())
     bcs = {
         "closed": anuga.Reflective_boundary(domain),
-        "outflow": anuga.Transmissive_boundary(domain),
+        "outflow": anuga.Transmissive_boundary(domain)
+        if outflow == "transmissive"
+        else anuga.Dirichlet_boundary([float(setup.z.min()) - 10.0, 0.0, 0.0]),
     }
     sides = {"left": "west", "right": "east", "top": "north", "bottom": "south"}
     domain.set_boundary({tag: bcs[setup.boundary.get(s, "closed")] for tag, s in sides.items()})
@@ -420,6 +433,8 @@ def main() -> None:
             skipped[name] = f"cannot import {name}: {exc}"
             continue
         tools[name] = _run_landlab if name == "landlab" else _run_anuga
+        if name == "anuga":
+            tools["anuga-free"] = _run_anuga_free
 
     result: dict[str, Any] = {
         "versions": {p: _version(p) for p in ("floodswarm", "numba", "landlab", "anuga")},
@@ -465,7 +480,7 @@ def _print_report(result: dict[str, Any]) -> None:
     for name, why in result["skipped"].items():
         print(f"{name}: {why}")
     print(
-        f"{'grid':>7} {'tool':9} {'time/run s':>10} {'runs':>4} {'ours/tool':>9} "
+        f"{'grid':>7} {'tool':13} {'time/run s':>10} {'runs':>4} {'ours/tool':>9} "
         f"{'peak m':>7} {'flood km2':>9} {'stor/rain':>9} {'L2 vs ours':>10} {'IoU':>6} "
         f"{'L2 inner':>8} {'IoU inner':>9}"
     )
@@ -473,7 +488,7 @@ def _print_report(result: dict[str, Any]) -> None:
         for name, r in per["tools"].items():
             c = r["vs_ours"]
             print(
-                f"{n + 'x' + n:>7} {name:9} {r['time_s']:10.3f} {len(r['times_s']):4d} "
+                f"{n + 'x' + n:>7} {name:13} {r['time_s']:10.3f} {len(r['times_s']):4d} "
                 f"{r['ours_over_tool_time']:9.3f} {r['peak_max_m']:7.3f} {r['flooded_km2']:9.3f} "
                 f"{r['storage_over_rain']:9.3f} {c['rel_l2']:10.3f} {c['iou']:6.3f} "
                 f"{c['rel_l2_inner']:8.3f} {c['iou_inner']:9.3f}"
@@ -496,14 +511,16 @@ def _print_report(result: dict[str, Any]) -> None:
             anchor = ", ".join(f"{k} {v:g} s" for k, v in anchors.items())
             ok = "ok" if ours["time_s"] <= limit else "MISSED"
             print(f"  {n}x{n}: ours {ours['time_s']:.3f} s <= {limit:g} s ({anchor}): {ok}")
-        an = per["tools"].get("anuga")
-        if an is not None:
+        for label in ("anuga", "anuga-free"):
+            an = per["tools"].get(label)
+            if an is None:
+                continue
             c = an["vs_ours"]
             for suffix, what in (("", "all cells"), ("_inner", "inner")):
                 l2, iou = c["rel_l2" + suffix], c["iou" + suffix]
                 ok = "ok" if l2 <= ANUGA_L2_MAX and iou >= ANUGA_IOU_MIN else "MISSED"
                 print(
-                    f"  {n}x{n}: vs ANUGA ({what}) peak-depth L2 {l2:.3f} <= {ANUGA_L2_MAX:g}, "
+                    f"  {n}x{n}: vs {label} ({what}) peak-depth L2 {l2:.3f} <= {ANUGA_L2_MAX:g}, "
                     f"IoU {iou:.3f} >= {ANUGA_IOU_MIN:g}: {ok}"
                 )
 
