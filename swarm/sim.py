@@ -553,7 +553,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if crashed:  # name the agent and its last words before counting what it did not deliver
         a, rc = next(iter(sorted(crashed.items())))
         log_path = logs / f"{a}.log"
-        tail = log_path.read_text(errors="replace").strip().splitlines()[-1:]
+        text = log_path.read_text(errors="replace") if log_path.exists() else ""
+        tail = text.strip().splitlines()[-1:]
         raise SimError(
             f"{', '.join(sorted(crashed))} exited early: {a} with {rc}: {' '.join(tail)} "
             f"(see {log_path})"
