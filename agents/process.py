@@ -294,7 +294,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 "track": agent.track,
                 "vehicle": _vehicle_summary(agent),
                 "plans": [
-                    {"step": s, "team": team, "cells": cells.tolist()}
+                    {
+                        "step": s,
+                        "team": team,
+                        "cells": cells.tolist(),
+                        "inputs": agent.plan_inputs.get(s, {}),
+                    }
                     for s, team, cells in agent.plans
                 ],
                 "bus": node.counters.snapshot(),

@@ -565,8 +565,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             f"{report['measurements_stored']} of {report['measurements_expected']} measurements "
             "landed" + (f" (missing {missing[:3]})" if missing else " (duplicates)")
         )
-    if report["plan_disagreements"] and not report["clock_changes"]:
-        raise SimError(f"agents disagreed on {report['plan_disagreements']} joint plans")
+    if report["plan_disagreements_same_inputs"]:
+        raise SimError(
+            f"agents disagreed on {report['plan_disagreements_same_inputs']} joint plans "
+            "made from the same inputs"
+        )
+    if report["plan_disagreements"]:  # late data: a degraded mission, said, not an error
+        _say(True, f"swarm sim: {report['plan_disagreements']} joint plans differed between "
+                   "agents that planned from different data (a peer's drop or an estimate "
+                   "reached one of them late)")  # fmt: skip
     if report["clock_changes"]:  # a degraded mission, said so in the report: not an error
         _say(True, f"swarm sim: this machine did not keep up with x{args.time_scale:g}: the "
                    f"mission was slowed to x{report['time_scale_final']:g} and "
@@ -600,6 +607,32 @@ def _coverage_pct(
     return float(100.0 * np.count_nonzero(seen & flooded) / np.count_nonzero(flooded))
 
 
+def plan_agreement(agent_reports: dict[str, dict[str, Any]]) -> dict[str, int]:
+    """How far the agents' joint plans of each step agree.
+
+    Agents of one team plan the same step independently and must come to
+    the same plan when they plan from the same inputs (the estimate they
+    used, the team's start cells). ``disagreements``: distinct plans beyond
+    the first among the members of each (step, team). ``same_inputs``: those
+    among plans made from identical inputs, which is a defect (the planner is
+    not deterministic); the rest come from late data (a peer's drop or an
+    estimate that reached one agent after it planned), which a slow machine
+    or a slow link produces and the report says.
+    """
+    groups: dict[tuple[int, tuple[str, ...]], list[tuple[str, str]]] = {}
+    for rep in agent_reports.values():
+        for p in rep.get("plans", []):
+            key = (int(p["step"]), tuple(p["team"]))
+            inputs = json.dumps(p.get("inputs") or {}, sort_keys=True)
+            groups.setdefault(key, []).append((inputs, json.dumps(p["cells"])))
+    total = same = 0
+    for plans in groups.values():
+        total += len({c for _, c in plans}) - 1
+        for inputs in {i for i, _ in plans}:
+            same += len({c for i, c in plans if i == inputs}) - 1
+    return {"disagreements": total, "same_inputs": same}
+
+
 def _report(
     args: argparse.Namespace, scenario: Any, steps: int, first: int, ground: dict[str, Any],
     world: dict[str, Any], agent_reports: dict[str, dict[str, Any]],
@@ -613,15 +646,7 @@ def _report(
         f"{a}-m{s}" for a in agent_reports for s in range(steps) if s not in skipped[a]
     )
     got = ground.get("measurement_ids", [])
-    disagreements = 0
-    by_step: dict[int, list[tuple[tuple[str, ...], Any]]] = {}
-    for rep in agent_reports.values():
-        for p in rep.get("plans", []):
-            by_step.setdefault(p["step"], []).append((tuple(p["team"]), p["cells"]))
-    for plans in by_step.values():
-        for team in {t for t, _ in plans}:
-            cells = [json.dumps(c) for t, c in plans if t == team]
-            disagreements += len(set(cells)) - 1
+    agreement = plan_agreement(agent_reports)
     k = len(scenario.priors)
     truth = np.asarray(world.get("param_truth") or hidden_parameters(args.truth_seed, k))
     xi = np.asarray(ground.get("xi") or np.zeros_like(truth))
@@ -691,7 +716,8 @@ def _report(
         "steps_not_flown": sum(len(v) for v in skipped.values()),
         "measurements_stored": len(got),
         "exactly_once": got == expected,
-        "plan_disagreements": disagreements,
+        "plan_disagreements": agreement["disagreements"],
+        "plan_disagreements_same_inputs": agreement["same_inputs"],
         "relayed_messages": int(sum(r.get("relayed_sent", 0) for r in agent_reports.values())),
         "link_outages": outages,
         "estimate_version": ground.get("estimate_version"),
@@ -816,6 +842,19 @@ def _security_line(sec: dict[str, Any]) -> str:
     return f"mutual TLS links, signed payloads; messages the ground dropped: {said}"
 
 
+def _agreement_line(r: dict[str, Any]) -> str:
+    total, same = r["plan_disagreements"], r.get("plan_disagreements_same_inputs", 0)
+    if not total:
+        return "all agents agreed"
+    late = total - same
+    parts = (
+        [f"{late} differed, planned from different data (late drops or estimates)"] if late else []
+    )
+    if same:
+        parts.append(f"{same} differed from the same inputs (a defect)")
+    return "; ".join(parts)
+
+
 def _markdown(r: dict[str, Any]) -> str:
     def vec(v: list[float]) -> str:
         return "[" + ", ".join(f"{x:+.2f}" for x in v) + "]"
@@ -887,7 +926,7 @@ def _markdown(r: dict[str, Any]) -> str:
         f"- measurements stored: {r['measurements_stored']} of {r['measurements_expected']}"
         f"{' made' if r.get('steps_not_flown') else ''}"
         f"{' (each exactly once)' if r['exactly_once'] else ''}; lost: {r['lost_measurements']}\n"
-        f"- joint plans: {'all agents agreed' if not r['plan_disagreements'] else str(r['plan_disagreements']) + ' disagreements'}\n"
+        f"- joint plans: {_agreement_line(r)}\n"
         f"- final estimate v{r['estimate_version']}: {vec(r['param_estimate'])} "
         f"({', '.join(r['param_names'])}; prior SDs), truth {vec(r['param_truth'])}\n"
         f"- parameter RMSE {r['param_rmse']:.3f} prior SD (the prior mean's: {r['prior_rmse']:.3f})\n"

@@ -583,6 +583,9 @@ def test_watch_alive_reports_nodes_coming_and_going() -> None:
         assert events.get(timeout=WAIT) == ("ground", "ground", True)  # present already
         uav = BusNode(BusConfig(connect=[endpoint(port)]), mission=M, node_id="uav-1", role="agent")
         assert events.get(timeout=WAIT) == ("agent", "uav-1", True)
+        # the link monitor has its own liveliness subscriber, served by another callback: on
+        # a busy host it may see the token after the watch did ("lost" also means never seen)
+        assert ground.links.wait_alive("uav-1", timeout=WAIT)
         uav.close()
         assert events.get(timeout=WAIT) == ("agent", "uav-1", False)
         assert ground.links.wait_for("uav-1", "lost", timeout=WAIT)  # the transport closes too

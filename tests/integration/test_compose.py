@@ -171,7 +171,11 @@ def composition() -> Iterator[dict[str, Any]]:
 
 
 def test_every_measurement_lands_once_through_the_containers(composition: dict[str, Any]) -> None:
-    expected = sorted(f"{a}-m{s}" for a in AGENTS for s in range(STEPS))
+    # a step an agent skipped (behind the clock on a slow host) made no measurement
+    skipped = {a: set(summary.get("skipped_steps") or []) for a, (_, summary) in
+               composition["agents"].items()}  # fmt: skip
+    assert sum(len(v) for v in skipped.values()) <= 2, skipped
+    expected = sorted(f"{a}-m{s}" for a in AGENTS for s in range(STEPS) if s not in skipped[a])
     for a, (code, summary) in composition["agents"].items():
         assert code == 0, f"{a} exited {code}"
         assert summary["steps_flown"] == STEPS and summary["queued"] == 0, summary

@@ -73,6 +73,7 @@ def sim(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]:
         }
     finally:
         stdout, _ = proc.communicate(timeout=300)
+        assert proc.returncode == 0, err.read_text(errors="replace")[-2000:]
         report = json.loads(stdout)
         # the mission itself came through the operator's hold intact
         assert report["exactly_once"] and report["lost_measurements"] == 0

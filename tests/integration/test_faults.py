@@ -591,19 +591,31 @@ def test_cut_ground_link_relays_through_the_peer(
     # the ground is reached through B for the whole cut, once the lease ran out
     assert t_relayed - t_cut < lease_s + 1.0
     assert {x["link"] for x in during if x["t"] > t_relayed} == {"relayed"}, during
-    # A keeps getting estimates through B (G-A drops every packet)
-    assert len({x["version"] for x in during if x["version"] > v_before}) >= 3, during
-    # A's drops and measurements reach G through B: those of every step that started one
-    # lease after the cut and one step before the restore were stored during the cut...
-    inside = [
-        s for s in range(steps) if t_cut + lease_s < mission.step_start(s) < t_restore - STEP_S
+    # A keeps getting estimates through B (G-A drops every packet): every estimate the
+    # ground published during the cut is A's (or a newer one) within a bounded delay
+    latency_s = 3.0  # publish -> B -> A, and A's next state at 2 Hz, on a busy host
+    published = [
+        (v, t) for v, t in rows["estimates"] if t_cut + lease_s < t < t_restore - latency_s
     ]
-    assert len(inside) >= int(CUT_S / STEP_S) - 2, inside
+    assert len(published) >= 2, (rows["estimates"], t_cut, t_restore)
+    for v, t in published:
+        assert any(x["version"] >= v and x["t"] <= t + latency_s for x in during), (v, during)
+    assert max(x["version"] for x in during) > v_before
+    # A's drops and measurements reach G through B: those of every step it flew that
+    # started one lease after the cut and one step before the restore were stored during
+    # the cut (a step it skipped, behind the clock on a slow host, made none)...
+    flown = {"uav1": uav1.steps_flown(), "uav2": uav2.steps_flown()}
+    for a, f in flown.items():
+        assert len(f) >= steps - 3, (a, f)
+    inside = [
+        s for s in flown["uav1"] if t_cut + lease_s < mission.step_start(s) < t_restore - STEP_S
+    ]
+    assert len(inside) >= int(CUT_S / STEP_S) - 3, inside
     assert set(through_b) >= {f"uav1-m{s}" for s in inside}, (through_b, inside)
     # ...and were acknowledged through B: A's queue is empty again during the cut
     assert any(x["plan_step"] >= inside[-1] and x["queue"] == 0 for x in during), during
     # every measurement and drop stored once, nothing conflicting
-    expected = mission.expected_ids({"uav1": range(steps), "uav2": range(steps)})
+    expected = mission.expected_ids(flown)
     assert summary["measurement_ids"] == expected
     assert_exactly_once(rows, expected, mission.first_step)
     # everything relayed through B verified at the ground: signed by A, nothing refused
@@ -654,7 +666,9 @@ def agent_crash(database: Path, tmp_path_factory: pytest.TempPathFactory) -> dic
     """
     from tests.integration.test_bus_loopback import BlackholeProxy
 
-    steps, k = 8, 3
+    # 14 steps (28 s): the restart (1 to 3 s on 2 quiet cores, 8 s and more seen on a slow
+    # CI host) leaves steps to fly after it
+    steps, k = 14, 3
     tmp = tmp_path_factory.mktemp("agent-crash")
     # secured, as missions run by default: the restarted agent gets its peer's drops and
     # its acks back from the publishers' caches through signature and freshness checks
@@ -693,6 +707,7 @@ def agent_crash(database: Path, tmp_path_factory: pytest.TempPathFactory) -> dic
     return {
         "mission": mission, "k": k, "pending": pending, "flown_before": flown_before,
         "flown_after": uav2b.steps_flown(), "t_ready": t_ready, "summary": summary,
+        "flown_uav1": uav1.steps_flown(),
         "rows": store_rows(tmp / "ground"),
     }  # fmt: skip
 
@@ -715,9 +730,12 @@ def test_killed_agent_resumes_and_every_measurement_lands_once(agent_crash: dict
     # for its peers' states first)
     up = next((s for s in range(mission.steps) if mission.step_start(s) >= r["t_ready"]), None)
     assert after, f"the restarted agent flew no step (up at step {up})"
-    assert after == list(range(after[0], mission.steps)) and k < after[0], after
+    assert after == sorted(set(after)) and k < after[0], after
+    # on to the end (a step skipped for being behind the clock on a slow host aside)
+    assert len(after) >= mission.steps - after[0] - 2, after
     assert up is None or after[0] <= up + 1, (after, up)
-    expected = mission.expected_ids({"uav1": range(mission.steps), "uav2": before + after})
+    assert len(r["flown_uav1"]) >= mission.steps - 2, r["flown_uav1"]
+    expected = mission.expected_ids({"uav1": r["flown_uav1"], "uav2": before + after})
     assert r["summary"]["measurement_ids"] == expected
     assert_exactly_once(r["rows"], expected, mission.first_step)
     # what was pending was re-sent by the restarted agent: the stored copy has another
@@ -778,6 +796,7 @@ def ground_restart(database: Path, tmp_path_factory: pytest.TempPathFactory) -> 
         "mission": mission, "first": first, "final": final, "t_down": t_down, "t_up": t_up,
         "estimates": obs.estimates(), "states": {a: obs.states(a) for a in ("uav1", "uav2")},
         "agents": {p.name: p.summary() for p in (uav1, uav2)}, "rows": store_rows(tmp / "ground"),
+        "flown": {p.name: p.steps_flown() for p in (uav1, uav2)},
     }  # fmt: skip
 
 
@@ -791,10 +810,16 @@ def test_ground_restart_loses_no_acknowledged_measurement(ground_restart: dict[s
         f"v{final['estimate_version']}; seen on uav1's router: {versions}; "
         f"re-sent copies: {final['duplicates']}"
     )
-    expected = mission.expected_ids({"uav1": range(mission.steps), "uav2": range(mission.steps)})
-    # stored (so acknowledged) before the stop: steps 0 to 2 of both, and still there
+    # the steps each agent flew (one behind the clock on a slow host skips a step, and
+    # makes no measurement for it): few skipped, and flying on after the restart
+    flown = r["flown"]
+    for a, f in flown.items():
+        assert len(f) >= mission.steps - 4, (a, f)
+        assert any(mission.step_start(s) > r["t_up"] for s in f), (a, f, r["t_up"])
+    expected = mission.expected_ids(flown)
+    # stored (so acknowledged) before the stop: steps 0 and 1 of both, and still there
     assert set(first["measurement_ids"]) >= set(
-        mission.expected_ids({"uav1": [0, 1], "uav2": [0, 1]})
+        mission.expected_ids({a: [s for s in f if s < 2] for a, f in flown.items()})
     )
     assert set(first["measurement_ids"]) <= set(expected)
     assert final["measurement_ids"] == expected
@@ -1033,7 +1058,9 @@ def test_malformed_payloads_on_every_subscribed_key(
     assert set(expected["uav1"].snapshot()["by_reason"]) >= reasons | {"array"}
     for s in (summary, *(a.summary() for a in (uav1, uav2))):
         assert s["bus"]["handler_errors"] == 0, s["bus"]
-    expected_ids = mission.expected_ids({"uav1": range(steps), "uav2": range(steps)})
+    flown = {a.name: a.steps_flown() for a in (uav1, uav2)}
+    assert all(len(f) >= steps - 2 for f in flown.values()), flown
+    expected_ids = mission.expected_ids(flown)
     assert summary["measurement_ids"] == expected_ids
     assert_exactly_once(store_rows(tmp_path / "ground"), expected_ids, mission.first_step)
 
