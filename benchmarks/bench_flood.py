@@ -30,13 +30,16 @@ Tools and how each takes the case:
     ``height.get_values(interpolation_points=cell centres)``. Rows
     ``anuga-free`` and ``anuga-free-pt``: the same with the open sides as a
     free overfall (a Dirichlet edge with the stage 10 m below the lowest bed),
-    which drains like Landlab's dry boundary nodes instead of backing up.
+    which drains like Landlab's dry boundary nodes instead of backing up,
+compared with ``ours-overfall``: ours with the open sides as a free
+overfall (``boundary = "overfall"``, the dry-bed Riemann flux), the same
+condition.
 
 Reported per tool and size: run time (setup and output sampling excluded;
 median of ``--repeat`` runs after one warm-up run when a run takes under
 30 s, else one run) and its ratio t_ours / t_tool, peak depth over the output
 times (every 90 s) per cell, water left at the end over rain, and against
-ours the relative L2 difference of the peak depth (over cells where either is
+ours (``ours-overfall`` for the free-overfall rows) the relative L2 difference of the peak depth (over cells where either is
 above 1 cm, normalised by the tool's) and the IoU of the flooded areas (peak
 depth above 1 cm), also without the open-edge cells (``inner``), where the
 tools' outflow conditions differ. Every tool runs on one thread
@@ -185,6 +188,17 @@ def _run_ours(setup: FloodSetup) -> _Once:
             "mass_error": res.budget["mass_error"],
         },
     )
+
+
+def _run_ours_overfall(setup: FloodSetup) -> _Once:
+    """Ours with each open side a free overfall (``overfall``), the condition of
+    ``anuga-free``: the two are compared with each other."""
+    b = {side: ("overfall" if kind == "outflow" else kind) for side, kind in setup.boundary.items()}
+    return _run_ours(replace(setup, boundary=b))
+
+
+#: Tools compared with another of ours than ``ours``: the same outflow condition.
+REFERENCE = {"anuga-free": "ours-overfall", "anuga-free-pt": "ours-overfall"}
 
 
 # ------------------------------------------------------------------ landlab
@@ -419,7 +433,10 @@ def main() -> None:
     # Landlab and ANUGA read this when they load (imported below)
     os.environ["OMP_NUM_THREADS"] = "1"
 
-    tools: dict[str, Callable[[FloodSetup], _Once]] = {"ours": _run_ours}
+    tools: dict[str, Callable[[FloodSetup], _Once]] = {
+        "ours": _run_ours,
+        "ours-overfall": _run_ours_overfall,
+    }
     skipped: dict[str, str] = {}
     for name, flag in (("landlab", args.skip_landlab), ("anuga", args.skip_anuga)):
         if flag:
@@ -453,7 +470,9 @@ def main() -> None:
         for name, r in runs.items():
             peaks = {name: r.peak} | {f"{name}-{k}": p for k, p in r.alt_peaks.items()}
             for label, peak in peaks.items():
+                ref = REFERENCE.get(label, "ours")
                 per["tools"][label] = {
+                    "compared_with": ref,
                     "time_s": r.time_s,
                     "times_s": r.times_s,
                     "setup_s": r.setup_s,
@@ -461,7 +480,7 @@ def main() -> None:
                     "peak_max_m": float(peak.max()),
                     "flooded_km2": float((peak > WET_M).sum() * area / 1e6),
                     "storage_over_rain": r.storage_m3 / rain_m3,
-                    "vs_ours": _compare(peak, ours.peak, keep),
+                    "vs_ours": _compare(peak, runs[ref].peak, keep),
                     **r.extra,
                 }
         if "landlab" in runs and "anuga" in runs:
@@ -520,8 +539,8 @@ def _print_report(result: dict[str, Any]) -> None:
                 l2, iou = c["rel_l2" + suffix], c["iou" + suffix]
                 ok = "ok" if l2 <= ANUGA_L2_MAX and iou >= ANUGA_IOU_MIN else "MISSED"
                 print(
-                    f"  {n}x{n}: vs {label} ({what}) peak-depth L2 {l2:.3f} <= {ANUGA_L2_MAX:g}, "
-                    f"IoU {iou:.3f} >= {ANUGA_IOU_MIN:g}: {ok}"
+                    f"  {n}x{n}: {an['compared_with']} vs {label} ({what}) peak-depth L2 "
+                    f"{l2:.3f} <= {ANUGA_L2_MAX:g}, IoU {iou:.3f} >= {ANUGA_IOU_MIN:g}: {ok}"
                 )
 
 

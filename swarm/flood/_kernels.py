@@ -20,7 +20,10 @@ what falls on it in the step; the scaled flux is the one both neighbours see,
 so mass is conserved exactly (to round-off).
 
 Boundaries per side: 0 = closed (no flux), 1 = free outflow (normal-depth flux
-``h^(5/3) sqrt(S) / n`` outwards, S = max(outward bed slope, S_min)).
+``h^(5/3) sqrt(S) / n`` outwards, S = max(outward bed slope, S_min)), 2 = free
+overfall (the flux of the Riemann problem between the edge cell and dry ground
+below it, :func:`overfall_q`: the edge drains at up to critical flow, whatever
+the slope).
 """
 
 from __future__ import annotations
@@ -59,6 +62,24 @@ def rain_field(
         for i in range(ny):
             for j in range(nx):
                 out[i, j] += ey[i] * ex[j]
+
+
+@njit(cache=True, nogil=True)
+def overfall_q(h: float, un: float) -> float:
+    """Outward unit discharge (m^2/s) over a free overfall from a cell of depth ``h`` whose
+    water moves outwards at ``un`` m/s: the exact Riemann solution at the edge against a
+    dry bed (Ritter's dam break when ``un = 0``: q = 8/27 sqrt(g) h^1.5; critical flow
+    sqrt(g h^3) once ``un`` reaches sqrt(g h); all of the cell's flow beyond).
+    """
+    if h <= H_DRY:
+        return 0.0
+    c = np.sqrt(G * h)
+    if un >= c:
+        return h * un
+    w = un + 2.0 * c
+    if w <= 0.0:
+        return 0.0
+    return w * w * w / (27.0 * G)
 
 
 @njit(cache=True, nogil=True)
@@ -168,29 +189,39 @@ def simulate(
                 qyn[i, j] = qn
                 if abs(qn) > vmax_new * hf:
                     vmax_new = abs(qn) / hf
-        # boundary faces: closed or free outflow at normal depth
+        # boundary faces: closed, free outflow at normal depth, or free overfall
         for i in range(ny):
             qxn[i, 0] = 0.0
             qxn[i, nx] = 0.0
             if bc[0] == 1 and h[i, 0] > H_DRY:
                 sl = (z[i, 1] - z[i, 0]) / dx if nx > 1 else 0.0
                 qxn[i, 0] = -(h[i, 0] ** (5.0 / 3.0)) * np.sqrt(max(sl, s_min)) / manning[i, 0]
+            elif bc[0] == 2:
+                qxn[i, 0] = -overfall_q(h[i, 0], -0.5 * (qx[i, 0] + qx[i, 1]) / max(h[i, 0], H_DRY))
             if bc[1] == 1 and h[i, nx - 1] > H_DRY:
                 sl = (z[i, nx - 2] - z[i, nx - 1]) / dx if nx > 1 else 0.0
                 qxn[i, nx] = (
                     h[i, nx - 1] ** (5.0 / 3.0) * np.sqrt(max(sl, s_min)) / manning[i, nx - 1]
                 )
+            elif bc[1] == 2:
+                hb = h[i, nx - 1]
+                qxn[i, nx] = overfall_q(hb, 0.5 * (qx[i, nx - 1] + qx[i, nx]) / max(hb, H_DRY))
         for j in range(nx):
             qyn[0, j] = 0.0
             qyn[ny, j] = 0.0
             if bc[2] == 1 and h[0, j] > H_DRY:
                 sl = (z[1, j] - z[0, j]) / dy if ny > 1 else 0.0
                 qyn[0, j] = -(h[0, j] ** (5.0 / 3.0)) * np.sqrt(max(sl, s_min)) / manning[0, j]
+            elif bc[2] == 2:
+                qyn[0, j] = -overfall_q(h[0, j], -0.5 * (qy[0, j] + qy[1, j]) / max(h[0, j], H_DRY))
             if bc[3] == 1 and h[ny - 1, j] > H_DRY:
                 sl = (z[ny - 2, j] - z[ny - 1, j]) / dy if ny > 1 else 0.0
                 qyn[ny, j] = (
                     h[ny - 1, j] ** (5.0 / 3.0) * np.sqrt(max(sl, s_min)) / manning[ny - 1, j]
                 )
+            elif bc[3] == 2:
+                hb = h[ny - 1, j]
+                qyn[ny, j] = overfall_q(hb, 0.5 * (qy[ny - 1, j] + qy[ny, j]) / max(hb, H_DRY))
         # positivity: scale each cell's outgoing fluxes to the water it has
         for i in range(ny):
             for j in range(nx):

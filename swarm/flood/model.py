@@ -13,7 +13,8 @@ positivity limiter never produces negative depth. Chosen over an implicit
 diffusive-wave step because that needs a nonlinear solve per step (Picard or
 Newton with sparse linear algebra), which at these grid sizes costs more than
 the inertial steps it saves. The outflow boundary uses normal depth with a
-slope floor ``s_min`` (the only place a floor is needed).
+slope floor ``s_min`` (the only place a floor is needed); an overfall
+boundary drains the edge cell into dry ground (the Riemann solution).
 
 Outputs on a time grid (90 s by default): depth, velocity (vx, vy) at cell
 centres, and the flooded mask (depth above a threshold, 1 cm by default).
@@ -34,7 +35,7 @@ from swarm.flood import _kernels
 __all__ = ["BOUNDARY_CODES", "Cloud", "FloodResult", "FloodSetup", "flood_map", "run_flood"]
 
 #: Boundary kinds per side.
-BOUNDARY_CODES = {"closed": 0, "outflow": 1}
+BOUNDARY_CODES = {"closed": 0, "outflow": 1, "overfall": 2}
 
 
 @dataclass(frozen=True)
@@ -78,7 +79,10 @@ class FloodSetup:
     output_dt_s : float
         Output interval (the planning step dT), s.
     boundary : dict
-        Side ("west", "east", "north", "south") -> "closed" or "outflow".
+        Side ("west", "east", "north", "south") -> "closed", "outflow" (free
+        outflow at normal depth: the channel goes on beyond the edge at the
+        bed's slope) or "overfall" (a free overfall into dry ground below the
+        edge, as a weir or a cliff: critical flow at most, whatever the slope).
     infiltration_mm_h : float
         Constant infiltration capacity, mm/h.
     h0 : ndarray (ny, nx), optional

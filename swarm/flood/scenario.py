@@ -30,7 +30,7 @@ the SRTM Big Tujunga DEM, 30 m). A user scenario is a file with the same keys::
     default = 0.03
     # zones = [{ rows = [0, 10], cols = [0, 50], value = 0.05 }]
 
-    [boundary]                 # "closed" | "outflow" per side
+    [boundary]                 # "closed" | "outflow" | "overfall" per side
     west = "outflow"
 
     [priors]                   # Gaussian; std may be given as std_rel

@@ -101,6 +101,56 @@ def test_tilted_plane_reaches_the_manning_sheet_flow_depth() -> None:
     )
 
 
+def test_a_free_overfall_draws_the_edge_down_to_critical_depth() -> None:
+    """The tilted plane above with a free overfall instead of normal-depth outflow: at
+    steady state the edge cell passes q = r L at about critical flow, h_c = (q^2 / g)^(1/3),
+    below the sheet's normal depth there (subcritical, Froude about 0.6). The steady edge
+    state solves q = (u + 2c)^3 / 27g with q = h u, whose root at Froude 1 is double: the
+    edge cell's depth, half a cell from the brink, is within 15 % of h_c (1.12 h_c here;
+    a real brink is at 0.715 h_c, critical depth 3 to 4 h_c upstream of it)."""
+    nx, dx, slope, n, rate = 50, 10.0, 0.01, 0.03, 100.0
+    x = (np.arange(nx) + 0.5) * dx
+    z = np.tile(slope * x, (3, 1))
+    r = run_flood(
+        FloodSetup(
+            z=z, dx=dx, dy=dx, manning=n, clouds=_uniform_rain(rate), duration_s=4 * 3600,
+            output_dt_s=1800,
+            boundary={"west": "overfall", "east": "closed", "north": "closed", "south": "closed"},
+        )
+    )  # fmt: skip
+    assert np.abs(r.depth[-1] - r.depth[-2]).max() < 1e-4
+    q = rate / 1000 / 3600 * nx * dx
+    h_c = (q * q / 9.81) ** (1 / 3)
+    h_normal = (q * n / np.sqrt(slope)) ** 0.6
+    assert r.depth[-1, 1, 0] == pytest.approx(h_c, rel=0.15)
+    assert r.depth[-1, 1, 0] < 0.85 * h_normal
+    # upstream, the sheet is back at its normal depth
+    j = np.arange(10, nx - 15)
+    expected = (rate / 1000 / 3600 * (nx * dx - x[j]) * n / np.sqrt(slope)) ** 0.6
+    assert r.depth[-1, 1, j] == pytest.approx(expected, rel=0.03)
+    assert abs(r.budget["mass_error"]) < 1e-9
+
+
+def test_the_overfall_flux_is_the_dry_bed_riemann_solution() -> None:
+    """q at the edge for a cell (h, u) against dry ground: Ritter's 8/27 sqrt(g) h^1.5 for
+    still water, critical flow sqrt(g h^3) at Froude 1, the cell's own h u beyond, none
+    when the water moves inwards faster than 2 sqrt(g h)."""
+    from swarm.flood._kernels import overfall_q
+
+    g, h = 9.81, 0.8
+    c = np.sqrt(g * h)
+    assert overfall_q(h, 0.0) == pytest.approx(8 / 27 * np.sqrt(g) * h**1.5, rel=1e-12)
+    assert overfall_q(h, c) == pytest.approx(np.sqrt(g * h**3), rel=1e-12)
+    assert overfall_q(h, 1.5 * c) == pytest.approx(h * 1.5 * c, rel=1e-12)
+    assert overfall_q(h, -2.0 * c) == 0.0 and overfall_q(0.0, 1.0) == 0.0
+    # the sonic state of the rarefaction fan: c* = (u + 2c) / 3, q = c*^3 / g
+    for u in np.linspace(-1.9 * c, 0.99 * c, 25):
+        cs = (u + 2 * c) / 3
+        assert overfall_q(h, u) == pytest.approx(cs**3 / g, rel=1e-12)
+    qs = [overfall_q(h, u) for u in np.linspace(-2.5 * c, 2.0 * c, 200)]
+    assert np.all(np.diff(qs) >= 0)  # never less for faster outward flow; continuous at c
+
+
 def test_lake_at_rest_stays_at_rest() -> None:
     n = 40
     yy, xx = np.mgrid[0:n, 0:n]
