@@ -30,16 +30,15 @@ Tools and how each takes the case:
     ``height.get_values(interpolation_points=cell centres)``. Rows
     ``anuga-free`` and ``anuga-free-pt``: the same with the open sides as a
     free overfall (a Dirichlet edge with the stage 10 m below the lowest bed),
-    which drains like Landlab's dry boundary nodes instead of backing up,
-compared with ``ours-overfall``: ours with the open sides as a free
-overfall (``boundary = "overfall"``, the dry-bed Riemann flux), the same
-condition.
+    which drains like Landlab's dry boundary nodes instead of backing up;
+they are also compared with ``ours-overfall``: ours with the open sides as a
+free overfall (``boundary = "overfall"``, the dry-bed Riemann flux).
 
 Reported per tool and size: run time (setup and output sampling excluded;
 median of ``--repeat`` runs after one warm-up run when a run takes under
 30 s, else one run) and its ratio t_ours / t_tool, peak depth over the output
 times (every 90 s) per cell, water left at the end over rain, and against
-ours (``ours-overfall`` for the free-overfall rows) the relative L2 difference of the peak depth (over cells where either is
+ours the relative L2 difference of the peak depth (over cells where either is
 above 1 cm, normalised by the tool's) and the IoU of the flooded areas (peak
 depth above 1 cm), also without the open-edge cells (``inner``), where the
 tools' outflow conditions differ. Every tool runs on one thread
@@ -197,8 +196,8 @@ def _run_ours_overfall(setup: FloodSetup) -> _Once:
     return _run_ours(replace(setup, boundary=b))
 
 
-#: Tools compared with another of ours than ``ours``: the same outflow condition.
-REFERENCE = {"anuga-free": "ours-overfall", "anuga-free-pt": "ours-overfall"}
+#: Tools also compared with another of ours than ``ours``: the same outflow condition.
+ALSO_VS = {"anuga-free": "ours-overfall", "anuga-free-pt": "ours-overfall"}
 
 
 # ------------------------------------------------------------------ landlab
@@ -470,9 +469,7 @@ def main() -> None:
         for name, r in runs.items():
             peaks = {name: r.peak} | {f"{name}-{k}": p for k, p in r.alt_peaks.items()}
             for label, peak in peaks.items():
-                ref = REFERENCE.get(label, "ours")
                 per["tools"][label] = {
-                    "compared_with": ref,
                     "time_s": r.time_s,
                     "times_s": r.times_s,
                     "setup_s": r.setup_s,
@@ -480,9 +477,12 @@ def main() -> None:
                     "peak_max_m": float(peak.max()),
                     "flooded_km2": float((peak > WET_M).sum() * area / 1e6),
                     "storage_over_rain": r.storage_m3 / rain_m3,
-                    "vs_ours": _compare(peak, runs[ref].peak, keep),
+                    "vs_ours": _compare(peak, ours.peak, keep),
                     **r.extra,
                 }
+                also = ALSO_VS.get(label)
+                if also in runs:
+                    per["tools"][label][f"vs_{also}"] = _compare(peak, runs[also].peak, keep)
         if "landlab" in runs and "anuga" in runs:
             per["landlab_vs_anuga"] = _compare(runs["landlab"].peak, runs["anuga"].peak, keep)
         result["sizes"][str(n)] = per
@@ -534,14 +534,17 @@ def _print_report(result: dict[str, Any]) -> None:
             an = per["tools"].get(label)
             if an is None:
                 continue
-            c = an["vs_ours"]
-            for suffix, what in (("", "all cells"), ("_inner", "inner")):
-                l2, iou = c["rel_l2" + suffix], c["iou" + suffix]
-                ok = "ok" if l2 <= ANUGA_L2_MAX and iou >= ANUGA_IOU_MIN else "MISSED"
-                print(
-                    f"  {n}x{n}: {an['compared_with']} vs {label} ({what}) peak-depth L2 "
-                    f"{l2:.3f} <= {ANUGA_L2_MAX:g}, IoU {iou:.3f} >= {ANUGA_IOU_MIN:g}: {ok}"
-                )
+            refs = [("ours", an["vs_ours"])]
+            if ALSO_VS.get(label) and f"vs_{ALSO_VS[label]}" in an:
+                refs.append((ALSO_VS[label], an[f"vs_{ALSO_VS[label]}"]))
+            for ref, c in refs:
+                for suffix, what in (("", "all cells"), ("_inner", "inner")):
+                    l2, iou = c["rel_l2" + suffix], c["iou" + suffix]
+                    ok = "ok" if l2 <= ANUGA_L2_MAX and iou >= ANUGA_IOU_MIN else "MISSED"
+                    print(
+                        f"  {n}x{n}: {ref} vs {label} ({what}) peak-depth L2 {l2:.3f} <= "
+                        f"{ANUGA_L2_MAX:g}, IoU {iou:.3f} >= {ANUGA_IOU_MIN:g}: {ok}"
+                    )
 
 
 if __name__ == "__main__":
