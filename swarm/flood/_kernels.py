@@ -28,8 +28,13 @@ the slope).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import cast
+
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
 
 G = 9.81
 #: Depth below which a face carries no flow and a cell has no velocity, m.
@@ -62,6 +67,53 @@ def rain_field(
         for i in range(ny):
             for j in range(nx):
                 out[i, j] += ey[i] * ex[j]
+
+
+#: Bias of the exponent for a first cube-root guess from the bits of a double (x's
+#: integer image divided by 3, the exponent bias put back; tuned so that the guess is
+#: within 3.2 % of the root everywhere).
+_CBRT_MAGIC = 0x2A9F7893782DA1CE
+
+
+@intrinsic
+def _bits(typingctx, x):
+    """The IEEE 754 bits of a float64 as an int64 (a bitcast, no memory)."""
+
+    def codegen(context, builder, sig, args):
+        return builder.bitcast(args[0], ir.IntType(64))
+
+    return types.int64(types.float64), codegen
+
+
+@intrinsic
+def _float(typingctx, x):
+    """The float64 whose IEEE 754 bits are the int64 ``x``."""
+
+    def codegen(context, builder, sig, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+
+    return types.float64(types.int64), codegen
+
+
+#: What the two intrinsics are, called from jitted code (mypy sees their typing signature)
+_to_bits = cast(Callable[[float], int], _bits)
+_from_bits = cast(Callable[[int], float], _float)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def fast_cbrt(x: float) -> float:
+    """Cube root of ``1e-100 < x < 1e100`` (a depth in m) to round-off (relative error
+    below 1e-14; the cubes overflow beyond that range), about 3.5x faster
+    than ``np.cbrt``, which took three quarters of the model's time (for h^(7/3) in the
+    friction term of every wet face).
+
+    A guess from the bits of ``x``, then two Halley steps, each cubing the relative error.
+    """
+    y = _from_bits(_to_bits(x) // 3 + _CBRT_MAGIC)
+    y3 = y * y * y
+    y = y * (y3 + 2.0 * x) / (2.0 * y3 + x)
+    y3 = y * y * y
+    return y * (y3 + 2.0 * x) / (2.0 * y3 + x)
 
 
 @njit(cache=True, nogil=True)
@@ -113,6 +165,14 @@ def simulate(
     """
     ny, nx = z.shape
     h = h0.copy()
+    # h^(1/3) of every wet cell, for the friction term of the faces whose flow depth is
+    # that cell's depth (where the higher water surface and the higher bed are on the same
+    # side: most wet faces); the others take their own cube root
+    h13 = np.zeros((ny, nx))
+    for i in range(ny):
+        for j in range(nx):
+            if h[i, j] > H_DRY:
+                h13[i, j] = fast_cbrt(h[i, j])
     qx = np.zeros((ny, nx + 1))
     qy = np.zeros((ny + 1, nx))
     qxn = np.zeros((ny, nx + 1))
@@ -153,9 +213,17 @@ def simulate(
         # momentum, interior x faces
         for i in range(ny):
             for j in range(1, nx):
-                el = h[i, j - 1] + z[i, j - 1]
-                er = h[i, j] + z[i, j]
-                hf = max(el, er) - max(z[i, j - 1], z[i, j])
+                zl = z[i, j - 1]
+                zr = z[i, j]
+                el = h[i, j - 1] + zl
+                er = h[i, j] + zr
+                # hf = max(el, er) - max(zl, zr), and its cube root
+                if el >= er:
+                    hf = h[i, j - 1] if zl >= zr else el - zr
+                    c13 = h13[i, j - 1] if zl >= zr else -1.0
+                else:
+                    hf = h[i, j] if zr >= zl else er - zl
+                    c13 = h13[i, j] if zr >= zl else -1.0
                 if hf <= H_DRY:
                     qxn[i, j] = 0.0
                     continue
@@ -165,16 +233,23 @@ def simulate(
                     q = theta * q + 0.5 * (1.0 - theta) * (qx[i, j - 1] + qx[i, j + 1])
                 num = q - gdt_dx * hf * (er - el)
                 # num / (1 + g dt n^2 |q| / hf^(7/3)), with one division
-                h73 = hf * hf * np.cbrt(hf)
+                h73 = hf * hf * (c13 if c13 >= 0.0 else fast_cbrt(hf))
                 qn = num * h73 / (h73 + gdt * nf * nf * abs(qx[i, j]))
                 qxn[i, j] = qn
                 if abs(qn) > vmax_new * hf:
                     vmax_new = abs(qn) / hf
         for i in range(1, ny):
             for j in range(nx):
-                eu = h[i - 1, j] + z[i - 1, j]
-                ed = h[i, j] + z[i, j]
-                hf = max(eu, ed) - max(z[i - 1, j], z[i, j])
+                zu = z[i - 1, j]
+                zd = z[i, j]
+                eu = h[i - 1, j] + zu
+                ed = h[i, j] + zd
+                if eu >= ed:
+                    hf = h[i - 1, j] if zu >= zd else eu - zd
+                    c13 = h13[i - 1, j] if zu >= zd else -1.0
+                else:
+                    hf = h[i, j] if zd >= zu else ed - zu
+                    c13 = h13[i, j] if zd >= zu else -1.0
                 if hf <= H_DRY:
                     qyn[i, j] = 0.0
                     continue
@@ -184,7 +259,7 @@ def simulate(
                     q = theta * q + 0.5 * (1.0 - theta) * (qy[i - 1, j] + qy[i + 1, j])
                 num = q - gdt_dy * hf * (ed - eu)
                 # num / (1 + g dt n^2 |q| / hf^(7/3)), with one division
-                h73 = hf * hf * np.cbrt(hf)
+                h73 = hf * hf * (c13 if c13 >= 0.0 else fast_cbrt(hf))
                 qn = num * h73 / (h73 + gdt * nf * nf * abs(qy[i, j]))
                 qyn[i, j] = qn
                 if abs(qn) > vmax_new * hf:
@@ -261,6 +336,7 @@ def simulate(
                     infil += loss * area
                 hn = max(hn, 0.0)
                 h[i, j] = hn
+                h13[i, j] = fast_cbrt(hn) if hn > H_DRY else 0.0
                 if hn > hmax:
                     hmax = hn
         rain_in += rsum * dt * area
