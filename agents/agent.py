@@ -259,7 +259,6 @@ class Agent:
         #: what each step's joint plan was made from (estimate version, the team's starts):
         #: agents that plan from the same inputs must agree; late data makes inputs differ
         self.plan_inputs: dict[int, dict[str, Any]] = {}
-        self._inputs: dict[str, Any] = {}
         #: the operator's command in force ("hold" or "recall"), None for none
         self.command: str | None = None
         self._commands_seen: list[str] = []
@@ -714,7 +713,7 @@ class Agent:
         with self._lock:
             sur, db = self.sur, self.db
         est = self._estimate_for(step)
-        self._inputs = {
+        self.plan_inputs[step] = {
             "estimate_version": est.version if est is not None else 0,
             "starts": starts.tolist(),
             "database": self.db_sha if db is not None else None,
@@ -850,7 +849,6 @@ class Agent:
     # ------------------------------------------------------------------ one step
     def start_step(self, step: int) -> None:
         """Plan step ``step``, announce the intent and send the vehicle to the drop cell."""
-        self._inputs = {}
         try:
             cell, team, cells = self.plan(step)
         except SwarmError as exc:  # a bad input to the planner must not end the mission
@@ -874,7 +872,6 @@ class Agent:
         )  # fmt: skip
         self.t.publish(plan_key(self.mission, self.id), intent)
         self.plans.append((step, team, np.asarray(cells).copy()))
-        self.plan_inputs[step] = self._inputs
         step_end = (step + 1) * self.cfg.step_s
         self.leg = _Leg(step, t, cell, drop_by_s=step_end - self.cfg.read_window_s - 1.0)
         if route and self.db is not None:
