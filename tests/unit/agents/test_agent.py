@@ -103,6 +103,12 @@ def test_agents_plan_the_same_joint_plan_and_everything_lands_once(
     for (s1, team1, c1), (s2, team2, c2) in zip(p1, p2, strict=True):
         assert s1 == s2 and team1 == team2 == ["uav1", "uav2"]
         assert np.array_equal(c1, c2)
+    # ...from the same inputs, which each recorded: the estimate used and the team's starts
+    i1, i2 = agents["uav1"].plan_inputs, agents["uav2"].plan_inputs
+    assert sorted(i1) == sorted(i2) == [s for s, _, _ in p1]
+    for s, _, _ in p1:
+        assert i1[s] == i2[s] and len(i1[s]["starts"]) == 2 and i1[s]["database"] is not None
+    assert max(i["estimate_version"] for i in i1.values()) >= 1
     cells = {(m.message.step, m.message.agent): m.message.cell for m in store.measurements(MISSION)}
     for t in {s for s, _ in cells}:
         assert cells[(t, "uav1")] != cells[(t, "uav2")]  # never the same cell in one step
