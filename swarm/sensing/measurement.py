@@ -12,13 +12,20 @@ one error, ``sigma``: each row block is whitened to it,
 
 so that R^T R / sigma^2 is the drop's information under both errors.
 
-Further observables (issue #16: the water depth at the drop point, error 2 cm
-by default) are further row blocks of the same drop, whitened to the same
-``sigma`` by their own error: :meth:`MeasurementModel.rows` then returns
-(n, 2 + 1, k) and :attr:`MeasurementModel.rows_per_drop` says 3. The planners
-take any number of rows per drop (the exact 2 x 2 planner takes exactly 2, so
-:func:`swarm.sensing.step.plan_step` uses it only then), so adding one changes
-neither the planners nor ``plan_step``'s interface.
+The water depth at the drifter (its pressure sensor, or the UAV's altimeter
+over the water against the known bed), with a Gaussian error of standard
+deviation ``depth_error_m`` (2 cm in the mission), is a third row of the same
+drop, whitened to the same ``sigma`` by its own error and the depth
+surrogate's:
+
+    row_h = J_h(t, c) * sigma / sqrt(depth_error^2 + (scale * sigma_model_h)^2).
+
+:meth:`MeasurementModel.rows` then returns (n, 3, k) and
+:attr:`MeasurementModel.rows_per_drop` says 3. Velocities alone fix rain rate
+and roughness only through about R^(2/3) / n (a ridge); the depth, which
+grows with n, separates them. The planners take any number of rows per drop
+(the exact 2 x 2 planner takes exactly 2, so
+:func:`swarm.sensing.step.plan_step` uses it only then).
 """
 
 from __future__ import annotations
@@ -46,6 +53,9 @@ class MeasurementModel:
     model_error_scale : float
         Factor on the surrogate's per-cell error standard deviation; >= 0
         (0: the surrogate is taken as exact, rows are not down-weighted).
+    depth_error_m : float or None
+        Standard deviation of a depth read, m (> 0), or None: velocity only
+        (the PCE paper). Depth rows need a database with a depth PCE.
 
     Raises
     ------
@@ -55,8 +65,12 @@ class MeasurementModel:
 
     delta_m_s: float = 0.05
     model_error_scale: float = 1.0
+    depth_error_m: float | None = None
 
     def __post_init__(self) -> None:
+        d = self.depth_error_m
+        if d is not None and not (np.isfinite(d) and d > 0):
+            raise InputError(f"depth_error_m must be finite and > 0 m (or None), got {d}")
         if not (np.isfinite(self.delta_m_s) and self.delta_m_s > 0):
             raise InputError(f"delta_m_s must be finite and > 0 m/s, got {self.delta_m_s}")
         if not (np.isfinite(self.model_error_scale) and self.model_error_scale >= 0):
@@ -71,8 +85,8 @@ class MeasurementModel:
 
     @property
     def rows_per_drop(self) -> int:
-        """Rows one drop adds to the linear model: (c_x, c_y)."""
-        return 2
+        """Rows one drop adds to the linear model: (c_x, c_y) and, with depth, c_h."""
+        return 2 if self.depth_error_m is None else 3
 
     def model_sigma(
         self, surrogate: VelocitySurrogate, step: int, cells: NDArray[np.int64]
@@ -109,4 +123,11 @@ class MeasurementModel:
         ``xi`` (k,) is the linearisation point (normalised parameters).
         """
         _, jac = surrogate.at(xi, step, cells)
-        return self.weigh(surrogate, step, cells, jac)
+        vel = self.weigh(surrogate, step, cells, jac)
+        if self.depth_error_m is None:
+            return vel
+        _, jh = surrogate.depth_at(xi, step, cells)
+        sd = self.depth_error_m
+        sm = self.model_error_scale * surrogate.depth_model_sigma(step, cells)
+        w = self.sigma_m_s / np.sqrt(sd * sd + sm * sm)
+        return np.concatenate([vel, (jh * w[:, None])[:, None, :]], axis=1)

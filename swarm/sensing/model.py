@@ -163,12 +163,39 @@ def linear_model(db: CoefficientDatabase, xi0: ArrayLike | None = None) -> Linea
     return LinearModel(xi0=x0, v0=v0, jac=jac, sigma_model=sigma_model, std_prior=np.sqrt(var))
 
 
+def _depth_sigma(db: CoefficientDatabase) -> NDArray[np.float64] | None:
+    """(T, ny, nx) the depth PCE's error standard deviation, m (None: no depth PCE).
+
+    As for the velocities: the hold-out error map's largest value over the
+    cell and its 8 neighbours, else the relative hold-out error per step times
+    the cell's root-mean-square depth over the prior.
+    """
+    if "depth" not in db.coef:
+        return None
+    if "depth" in db.error_maps:
+        from scipy.ndimage import maximum_filter
+
+        e = db.error_maps["depth"].astype(np.float64)
+        return np.asarray(maximum_filter(e, size=(1, 3, 3), mode="nearest"))
+    coef = db.coef["depth"].astype(np.float64)
+    norms = basis_norms(db.indices)
+    ms = coef[0] ** 2 + (coef[1:] ** 2 * norms[1:, None, None, None]).sum(axis=0)
+    h = db.holdout.get("depth")
+    rel = np.zeros(coef.shape[1])
+    if h is not None:
+        per = h.masked_per_step if h.masked_per_step is not None else h.per_step
+        rel = np.nan_to_num(np.asarray(per, dtype=np.float64), nan=0.0)
+    return np.asarray(rel[:, None, None] * np.sqrt(ms))
+
+
 class VelocitySurrogate:
-    """The database's velocity PCE evaluated only where it is needed.
+    """The database's velocity (and depth) PCE evaluated only where it is needed.
 
     :func:`linear_model` linearises every cell and step; a planner or an
     estimator that re-linearises at each new estimate needs a few hundred
-    cells at a time: :meth:`at` gives their values and Jacobians.
+    cells at a time: :meth:`at` gives their velocities and Jacobians,
+    :meth:`depth_at` the water depth's (when the database holds a depth PCE,
+    :attr:`has_depth`).
     """
 
     def __init__(self, db: CoefficientDatabase) -> None:
@@ -181,11 +208,45 @@ class VelocitySurrogate:
             [db.coef[v].astype(np.float64).reshape(p1, t, ny * nx) for v in ("vx", "vy")], axis=-1
         )  # (P+1, T, cells, 2)
         self.sigma_model = linear_model(db).sigma_model
+        self._depth = (
+            db.coef["depth"].astype(np.float64).reshape(p1, t, ny * nx)
+            if "depth" in db.coef
+            else None
+        )
+        #: (T, ny, nx) depth error standard deviation of the surrogate, m (None: no depth)
+        self.depth_sigma = _depth_sigma(db)
 
-    def at(
+    @property
+    def has_depth(self) -> bool:
+        """Whether the database holds a depth PCE (:meth:`depth_at`)."""
+        return self._depth is not None
+
+    def depth_at(
         self, xi: ArrayLike, step: int, cells: ArrayLike
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """(v (n, 2), jac (n, 2, k)) at ``xi`` for the cells (n, 2) at ``step``."""
+        """(h (n,), jac (n, k)) of the water depth at ``xi`` for the cells (n, 2) at ``step``, m.
+
+        Raises
+        ------
+        InputError
+            No depth PCE in the database, or a bad ``xi`` or ``step``.
+        """
+        if self._depth is None:
+            raise InputError("this database has no depth PCE: depth rows need one")
+        x, t, flat = self._where(xi, step, cells)
+        val, grad = _values_and_grads(self._depth[:, t, flat], self.indices, x)
+        return val, grad.T
+
+    def depth_model_sigma(self, step: int, cells: ArrayLike) -> NDArray[np.float64]:
+        """(n,) surrogate depth error standard deviation at the cells, m."""
+        if self.depth_sigma is None:
+            raise InputError("this database has no depth PCE: depth rows need one")
+        c = np.atleast_2d(np.asarray(cells, dtype=np.int64))
+        return self.depth_sigma[int(step), c[:, 0], c[:, 1]]
+
+    def _where(
+        self, xi: ArrayLike, step: int, cells: ArrayLike
+    ) -> tuple[NDArray[np.float64], int, NDArray[np.int64]]:
         x = np.asarray(xi, dtype=np.float64).reshape(-1)
         if x.shape != (self.k,) or not np.isfinite(x).all():
             raise InputError(f"xi must be {self.k} finite values, got {x.shape}")
@@ -193,10 +254,16 @@ class VelocitySurrogate:
         if not 0 <= t < self.shape[0]:
             raise InputError(f"step {t} is outside the database's 0..{self.shape[0] - 1}")
         c = np.atleast_2d(np.asarray(cells, dtype=np.int64))
-        flat = c[:, 0] * self.shape[2] + c[:, 1]
+        return x, t, c[:, 0] * self.shape[2] + c[:, 1]
+
+    def at(
+        self, xi: ArrayLike, step: int, cells: ArrayLike
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(v (n, 2), jac (n, 2, k)) at ``xi`` for the cells (n, 2) at ``step``."""
+        x, t, flat = self._where(xi, step, cells)
         coef = self._coef[:, t, flat, :].reshape(self._coef.shape[0], -1)  # (P+1, n*2)
         val, grad = _values_and_grads(coef, self.indices, x)
-        n = len(c)
+        n = len(flat)
         return val.reshape(n, 2), np.moveaxis(grad.reshape(self.k, n, 2), 0, -1)
 
     def model_sigma(self, step: int, cells: ArrayLike) -> NDArray[np.float64]:
