@@ -1,6 +1,6 @@
 """The flood model: terrain, rain, local-inertial shallow water, scenarios."""
 
-from swarm.flood.model import Cloud, FloodResult, FloodSetup, flood_map, run_flood
+from swarm.flood.model import Cloud, FloodResult, FloodSetup, flood_map, rain_rate, run_flood
 from swarm.flood.scenario import PARAMETERS, PriorSpec, Scenario, bundled_scenarios, load_scenario
 from swarm.flood.terrain import Terrain, canyon, load_dem
 
@@ -17,5 +17,6 @@ __all__ = [
     "flood_map",
     "load_dem",
     "load_scenario",
+    "rain_rate",
     "run_flood",
 ]

@@ -141,6 +141,7 @@ def simulate(
     manning: np.ndarray,
     h0: np.ndarray,
     clouds: np.ndarray,
+    rain_factor: np.ndarray,
     infiltration: float,
     dx: float,
     dy: float,
@@ -157,6 +158,8 @@ def simulate(
 ) -> int:
     """Run the model; returns the number of time steps taken.
 
+    ``rain_factor``: (ny, nx) multiplier of the clouds' rain per cell (ones for none),
+    applied once each time the rain field is computed.
     ``bc``: (4,) int codes of the west, east, north (row 0), south sides.
     ``out_times``: (T,) increasing output times, s (the run ends at the last).
     ``depth_out``/``vx_out``/``vy_out``: (T, ny, nx) outputs at those times
@@ -207,6 +210,9 @@ def simulate(
             dt = out_times[k_out] - t
         if moving or steps == 0:
             rain_field(clouds, t + 0.5 * dt, xc, yc, rain)
+            for i in range(ny):
+                for j in range(nx):
+                    rain[i, j] *= rain_factor[i, j]
         vmax_new = 0.0
         gdt = G * dt
         gdt_dx = gdt / dx

@@ -32,7 +32,15 @@ from numpy.typing import NDArray
 from swarm.errors import InputError
 from swarm.flood import _kernels
 
-__all__ = ["BOUNDARY_CODES", "Cloud", "FloodResult", "FloodSetup", "flood_map", "run_flood"]
+__all__ = [
+    "BOUNDARY_CODES",
+    "Cloud",
+    "FloodResult",
+    "FloodSetup",
+    "flood_map",
+    "rain_rate",
+    "run_flood",
+]
 
 #: Boundary kinds per side.
 BOUNDARY_CODES = {"closed": 0, "outflow": 1, "overfall": 2}
@@ -100,6 +108,10 @@ class FloodSetup:
         Largest step, s (dry start).
     flood_threshold_m : float
         Depth above which a cell counts as flooded.
+    rain_factor : ndarray (ny, nx), optional
+        Multiplier of the clouds' rain per cell (>= 0, finite, the terrain's
+        shape): a spatial perturbation of the parametric clouds. None (the
+        default) is a factor of one everywhere, bit for bit.
     """
 
     z: NDArray[np.float64]
@@ -124,6 +136,7 @@ class FloodSetup:
     cfl: float = 0.7
     dt_max_s: float = 10.0
     flood_threshold_m: float = 0.01
+    rain_factor: NDArray[np.float64] | None = None
 
     def check(self) -> None:
         """Raise :class:`InputError` naming the first impossible value."""
@@ -172,6 +185,12 @@ class FloodSetup:
             raise InputError(f"theta must be in (0, 1], got {self.theta}")
         if self.h0 is not None and (np.asarray(self.h0) < 0).any():
             raise InputError("initial depth h0 must be >= 0")
+        if self.rain_factor is not None:
+            f = np.asarray(self.rain_factor, dtype=float)
+            if f.shape != z.shape:
+                raise InputError(f"rain_factor shape {f.shape} differs from the terrain {z.shape}")
+            if not (np.isfinite(f).all() and (f >= 0).all()):
+                raise InputError("rain_factor must be finite and >= 0 everywhere")
 
 
 @dataclass(frozen=True)
@@ -203,6 +222,44 @@ class FloodResult:
     wall_s: float
 
 
+def _cloud_rows(clouds: tuple[Cloud, ...]) -> NDArray[np.float64]:
+    """(m, 6) kernel rows of the clouds: x0, y0, spread (m), rate (m/s), vx, vy (m/s)."""
+    return np.array(
+        [
+            [c.x_m, c.y_m, c.spread_m, c.rate_mm_h / 1000.0 / 3600.0, c.vx_m_s, c.vy_m_s]
+            for c in clouds
+        ],
+        dtype=np.float64,
+    ).reshape(-1, 6)
+
+
+def _factor(setup: FloodSetup) -> NDArray[np.float64]:
+    z = np.asarray(setup.z)
+    if setup.rain_factor is None:
+        return np.ones(z.shape)
+    return np.ascontiguousarray(setup.rain_factor, dtype=np.float64)
+
+
+def rain_rate(setup: FloodSetup, t_s: float) -> NDArray[np.float64]:
+    """The rain rate the model puts on each cell at time ``t_s``, mm/h (validated first).
+
+    The clouds evaluated at the cell centres, times ``rain_factor``: exactly
+    what :func:`run_flood` rains in a step whose midpoint is ``t_s``.
+
+    Returns
+    -------
+    ndarray (ny, nx)
+        Rain rate, mm/h.
+    """
+    setup.check()
+    ny, nx = np.asarray(setup.z).shape
+    out = np.zeros((ny, nx))
+    xc = (np.arange(nx) + 0.5) * float(setup.dx)
+    yc = (np.arange(ny) + 0.5) * float(setup.dy)
+    _kernels.rain_field(_cloud_rows(setup.clouds), float(t_s), xc, yc, out)
+    return out * _factor(setup) * 1000.0 * 3600.0
+
+
 def run_flood(setup: FloodSetup) -> FloodResult:
     """Run the model (validated first).
 
@@ -216,13 +273,7 @@ def run_flood(setup: FloodSetup) -> FloodResult:
     ny, nx = z.shape
     manning = np.ascontiguousarray(np.broadcast_to(np.asarray(setup.manning, float), z.shape))
     h0 = np.zeros_like(z) if setup.h0 is None else np.ascontiguousarray(setup.h0, dtype=np.float64)
-    clouds = np.array(
-        [
-            [c.x_m, c.y_m, c.spread_m, c.rate_mm_h / 1000.0 / 3600.0, c.vx_m_s, c.vy_m_s]
-            for c in setup.clouds
-        ],
-        dtype=np.float64,
-    ).reshape(-1, 6)
+    clouds = _cloud_rows(setup.clouds)
     # outputs every output_dt_s; the run ends at the last full output step
     n_out = int(np.floor(setup.duration_s / setup.output_dt_s + 1e-9))
     times = setup.output_dt_s * np.arange(1, n_out + 1, dtype=np.float64)
@@ -243,6 +294,7 @@ def run_flood(setup: FloodSetup) -> FloodResult:
         manning,
         h0,
         clouds,
+        _factor(setup),
         setup.infiltration_mm_h / 1000.0 / 3600.0,
         float(setup.dx),
         float(setup.dy),

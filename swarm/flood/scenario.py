@@ -93,7 +93,12 @@ class PriorSpec:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A parsed, validated scenario; :meth:`setup` makes a model run's input."""
+    """A parsed, validated scenario; :meth:`setup` makes a model run's input.
+
+    ``rain_factor`` (ny, nx), optional: a multiplier of the clouds' rain per
+    cell that :meth:`setup` passes on (:class:`~swarm.flood.model.FloodSetup`);
+    not a TOML key, set it with :func:`dataclasses.replace`.
+    """
 
     name: str
     terrain: Terrain
@@ -106,6 +111,7 @@ class Scenario:
     priors: tuple[PriorSpec, ...] = field(default=())
     flood_threshold_m: float = 0.01
     manning_default: float = 0.03
+    rain_factor: np.ndarray | None = None
 
     @property
     def parameter_names(self) -> tuple[str, ...]:
@@ -151,6 +157,7 @@ class Scenario:
             boundary=dict(self.boundary),
             infiltration_mm_h=infil,
             flood_threshold_m=self.flood_threshold_m,
+            rain_factor=self.rain_factor,
         )
 
 

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from swarm.errors import InputError
-from swarm.flood import Cloud, FloodSetup, canyon, run_flood
+from swarm.flood import Cloud, FloodSetup, canyon, load_scenario, rain_rate, run_flood
 
 
 def _uniform_rain(rate_mm_h: float) -> tuple[Cloud, ...]:
@@ -211,6 +213,9 @@ def test_outputs_are_on_the_time_grid() -> None:
         ({"boundary": {"west": "wall"}}, "boundary.west"),
         ({"boundary": {"up": "closed"}}, "unknown boundary"),
         ({"infiltration_mm_h": -1.0}, "infiltration"),
+        ({"rain_factor": np.ones((10, 9))}, "rain_factor shape"),
+        ({"rain_factor": np.full((10, 10), -0.5)}, "rain_factor must be finite and >= 0"),
+        ({"rain_factor": np.full((10, 10), np.inf)}, "rain_factor must be finite and >= 0"),
     ],
 )
 def test_bad_setups_raise_input_error(change: dict[str, object], message: str) -> None:
@@ -224,6 +229,45 @@ def test_bad_setups_raise_input_error(change: dict[str, object], message: str) -
     base.update(change)
     with pytest.raises(InputError, match=message):
         run_flood(FloodSetup(**base))  # type: ignore[arg-type]
+
+
+def _canyon_setup(**change: object) -> FloodSetup:
+    ter = canyon(30, 24)
+    base = FloodSetup(
+        z=ter.z, dx=ter.dx, dy=ter.dy, manning=0.03, clouds=(Cloud(1000, 750, 300, 290),),
+        duration_s=540.0,
+    )  # fmt: skip
+    return replace(base, **change)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("moving", [False, True])
+def test_a_rain_factor_of_one_is_bit_identical_to_none(moving: bool) -> None:
+    clouds = (Cloud(1000, 750, 300, 290, vx_m_s=0.4 if moving else 0.0),)
+    a = run_flood(_canyon_setup(clouds=clouds))
+    b = run_flood(_canyon_setup(clouds=clouds, rain_factor=np.ones((24, 30))))
+    for name in ("depth", "vx", "vy"):
+        assert np.array_equal(getattr(a, name), getattr(b, name))
+    assert a.budget == b.budget and a.steps == b.steps
+
+
+def test_a_rain_factor_of_two_doubles_the_rain() -> None:
+    one = run_flood(_canyon_setup())
+    two = run_flood(_canyon_setup(rain_factor=np.full((24, 30), 2.0)))
+    assert two.budget["rain"] == pytest.approx(2.0 * one.budget["rain"], rel=1e-9)
+    assert abs(two.budget["mass_error"]) < 1e-9
+    # what the model rains is what rain_rate says: the clouds at the cell centres, times the factor
+    half = np.ones((24, 30))
+    half[:, :15] = 0.5
+    rate = rain_rate(_canyon_setup(rain_factor=half), 0.0)
+    full = rain_rate(_canyon_setup(), 0.0)
+    assert np.allclose(rate, full * half, rtol=1e-12) and full.max() == pytest.approx(290, rel=0.02)
+
+
+def test_a_scenario_passes_its_rain_factor_on() -> None:
+    sc = load_scenario("canyon")
+    f = np.full(sc.terrain.shape, 1.5)
+    assert sc.setup().rain_factor is None
+    assert replace(sc, rain_factor=f).setup({"rain_rate": 200.0}).rain_factor is f
 
 
 def test_flood_map_feeds_the_coverage_planner() -> None:
