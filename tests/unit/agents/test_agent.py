@@ -22,6 +22,7 @@ from swarm.flood.scenario import load_scenario
 from swarm.messages import MissionClock
 from swarm.pce.build import build_database
 from swarm.world.model import World
+from swarm.world.truth import TruthSpec
 
 MISSION = "m1"
 
@@ -43,7 +44,11 @@ def database(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def world() -> World:
-    return World("canyon", np.array([0.5, -0.3, 0.2, 1.0]), first_step=10, seed=1)
+    # the protocol under test, on the world before model error: the time budgets below
+    # (e.g. 6 s to fly every step and the tour home) were sized on this truth; with the
+    # default model-error truth the estimate differs and uav2's tour home takes 6-10 s
+    same = TruthSpec(kind="same-model")
+    return World("canyon", np.array([0.5, -0.3, 0.2, 1.0]), first_step=10, seed=1, truth=same)
 
 
 def _mission(tmp: Path, database: Path, clock: Clock, ids: list[str], world: World):
