@@ -76,10 +76,35 @@ def add_sensing_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--horizon", type=int, default=2)
     p.add_argument("--steps", type=int, default=10)
     p.add_argument("--seeds", type=int, default=20)
-    p.add_argument("--truth", choices=("model", "pce"), default="model")
+    p.add_argument(
+        "--truth",
+        choices=("model-error", "same-model", "model", "pce"),
+        default="model-error",
+        help="model-error (default): a world that is not the model (finer grid, correlated "
+        "rain), drifters, depth, strandings; same-model: that world on the model itself; "
+        "model/pce: the cell experiment of the PCE paper (the flood model or the PCE at cells)",
+    )
+    p.add_argument(
+        "--measure",
+        choices=("velocity+depth", "velocity"),
+        default="velocity+depth",
+        help="what a drop measures in the world (velocity only: the PCE paper)",
+    )
+    p.add_argument("--depth-error", type=float, default=0.02, help="depth read SD, m")
+    p.add_argument("--draft", type=float, default=0.05, help="drifter draft, m")
+    p.add_argument(
+        "--sensing-start", type=float, default=1350.0, help="flood time of the first drop, s"
+    )
+    p.add_argument(
+        "--calibration-seeds", type=int, default=6, help="worlds the model error is measured on"
+    )
     p.add_argument("--criterion", default="a_opt", help="a_opt (default), d_opt, e_opt or paper")
     p.add_argument(
-        "--methods", nargs="+", default=["planned", "paper", "random", "lawnmower", "max_variance"]
+        "--methods",
+        nargs="+",
+        default=None,
+        help="of planned, paper, random, lawnmower, max_variance (default: all; in a world "
+        "all but paper)",
     )
     p.add_argument("--order", type=int, default=2, help="PCE order of the database built")
     p.add_argument("--members", type=int, default=40)
@@ -93,7 +118,9 @@ def add_sensing_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--delta", type=float, default=0.05, help="velocity error bound, m/s")
     p.add_argument("--first-step", type=int, default=None)
     p.add_argument("--starts", default=None, help="start cells 'row,col;row,col'")
-    p.add_argument("--min-separation", type=float, default=0.0, help="metres")
+    p.add_argument(
+        "--min-separation", type=float, default=100.0, help="least distance between drops, m"
+    )
     p.add_argument(
         "--retrack",
         type=float,

@@ -58,6 +58,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from swarm.app.sensing_world import WORLD_TRUTHS, _advance, _lanes
 from swarm.errors import InputError, SwarmError
 from swarm.pce.grid import GridInfo
 from swarm.sensing.design import criterion as design_criterion
@@ -77,6 +78,9 @@ from swarm.sensing.step import PlanSettings, plan_step
 __all__ = ["METHODS", "SensingConfig", "run_cli", "run_experiment"]
 
 METHODS: tuple[str, ...] = ("planned", "paper", "random", "lawnmower", "max_variance")
+#: ``--truth``: a world with model error (the mission's), the model in the world, and the
+#: cell experiments' truths (the flood model, or the PCE itself, read at cell centres).
+TRUTHS: tuple[str, ...] = (*WORLD_TRUTHS, "model", "pce")
 _METRICS = ("criterion", "param_rmse", "interval_width", "a_opt", "measurements")
 
 
@@ -90,7 +94,7 @@ class SensingConfig:
     steps: int = 10
     seeds: int = 20
     seed_offset: int = 0
-    truth: str = "model"
+    truth: str = "model-error"
     criterion: str = "a_opt"
     members: int = 40
     holdout: int = 10
@@ -100,8 +104,8 @@ class SensingConfig:
     step_s: float = 90.0
     tau_s: float = 60.0
     first_step: int | None = None
-    min_separation_m: float = 0.0
-    methods: tuple[str, ...] = METHODS
+    min_separation_m: float = 100.0
+    methods: tuple[str, ...] | None = None
     database: str | None = None
     starts: tuple[tuple[int, int], ...] | None = None
     gauss_newton: int = 4
@@ -109,18 +113,43 @@ class SensingConfig:
     workers: int = 2
     retrack_m: float = 0.0
     model_error_scale: float = 1.0
+    measure: str = "velocity+depth"
+    depth_error_m: float = 0.02
+    draft_m: float = 0.05
+    sensing_start_s: float = 1350.0
+    calibration_seeds: int = 6
     extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def in_world(self) -> bool:
+        """The truth is a world with drifters (the mission's configuration)."""
+        return self.truth in WORLD_TRUTHS
+
+    @property
+    def method_list(self) -> tuple[str, ...]:
+        """The methods run: as given, else every one (the world: all but ``paper``)."""
+        if self.methods is not None:
+            return self.methods
+        return tuple(m for m in METHODS if m != "paper") if self.in_world else METHODS
 
     def check(self) -> None:
         """Raise InputError naming the first bad setting."""
         if self.agents < 1 or self.horizon < 1 or self.steps < 1 or self.seeds < 1:
             raise InputError("--agents, --horizon, --steps and --seeds must be >= 1")
-        if self.truth not in ("model", "pce"):
-            raise InputError(f"--truth must be 'model' or 'pce', got {self.truth!r}")
+        if self.truth not in TRUTHS:
+            raise InputError(f"--truth must be one of {', '.join(TRUTHS)}, got {self.truth!r}")
+        if self.measure not in ("velocity", "velocity+depth"):
+            raise InputError(f"--measure must be velocity or velocity+depth, got {self.measure!r}")
+        for name in ("depth_error_m", "draft_m"):
+            v = float(getattr(self, name))
+            if not (np.isfinite(v) and v > 0):
+                raise InputError(f"--{name[:-2].replace('_', '-')} must be > 0 m, got {v}")
+        if self.calibration_seeds < 1:
+            raise InputError(f"--calibration-seeds must be >= 1, got {self.calibration_seeds}")
         if self.criterion not in ("a_opt", "d_opt", "e_opt", "paper"):
             raise InputError(f"--criterion {self.criterion!r}: use a_opt, d_opt, e_opt or paper")
-        unknown = [m for m in self.methods if m not in METHODS]
-        if unknown or not self.methods:
+        unknown = [m for m in self.method_list if m not in METHODS]
+        if unknown or not self.method_list:
             raise InputError(f"--methods: unknown {unknown}; choose from {', '.join(METHODS)}")
         if not self.delta_m_s > 0:
             raise InputError(f"--delta must be > 0 m/s, got {self.delta_m_s}")
@@ -154,48 +183,6 @@ class _Problem:
 
 def _sigma_noise(cfg: SensingConfig) -> float:
     return cfg.delta_m_s / np.sqrt(3.0)
-
-
-def _lanes(
-    prone: NDArray[np.bool_], j: int, radius: float, spacing: tuple[float, float]
-) -> list[NDArray[np.float64]]:
-    """Boustrophedon sweep of the flood-prone bounding box, one strip per UAV (metres)."""
-    hx, hy = spacing
-    rows, cols = np.nonzero(prone)
-    if len(rows) == 0:
-        rows, cols = np.nonzero(np.ones_like(prone))
-    x0, x1 = cols.min() * hx, cols.max() * hx
-    y0, y1 = rows.min() * hy, rows.max() * hy
-    out = []
-    edges = np.linspace(y0, y1, j + 1)
-    for u in range(j):
-        lo, hi = edges[u], edges[u + 1]
-        n = max(1, int(np.ceil((hi - lo) / radius)) + 1)
-        ys = np.linspace(lo, hi, n)
-        pts = []
-        for i, y in enumerate(ys):
-            xa, xb = (x0, x1) if i % 2 == 0 else (x1, x0)
-            pts += [(xa, y), (xb, y)]
-        out.append(np.array(pts))
-    return out
-
-
-def _advance(
-    path: NDArray[np.float64], s0: float, dist: float
-) -> tuple[NDArray[np.float64], float]:
-    """Point at arc length s0 + dist along a polyline (clamped at its end, then reversed)."""
-    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
-    total = float(seg.sum())
-    s = s0 + dist
-    if total <= 0:
-        return path[0], s
-    s_eff = s % (2 * total)
-    if s_eff > total:
-        s_eff = 2 * total - s_eff
-    cum = np.concatenate([[0.0], np.cumsum(seg)])
-    i = int(np.clip(np.searchsorted(cum, s_eff) - 1, 0, len(seg) - 1))
-    f = (s_eff - cum[i]) / seg[i] if seg[i] > 0 else 0.0
-    return path[i] + f * (path[i + 1] - path[i]), s
 
 
 class _Run:
@@ -456,7 +443,7 @@ def _one_seed(pb: _Problem, seed: int) -> dict[str, Any]:
     xi_true = np.clip(rng.standard_normal(pb.sur.k), -2.5, 2.5)
     truth = _truth(pb, xi_true)
     out: dict[str, Any] = {"seed": seed, "xi_true": xi_true.tolist(), "methods": {}}
-    for m in cfg.methods:
+    for m in cfg.method_list:
         run = _Run(pb, m, seed, truth)
         pos = pb.starts.copy()
         rows = []
@@ -479,7 +466,7 @@ def _database(cfg: SensingConfig, scenario: Any, workdir: Path, progress: bool) 
     if cfg.database:
         db = read_database(cfg.database)
         return db, {"path": cfg.database, "built": False}
-    path = workdir / f"{scenario.name}-o{cfg.order}-m{cfg.members}.h5"
+    path = workdir / f"{scenario.name}-o{cfg.order}-m{cfg.members}-d{scenario.duration_s:g}.h5"
     if path.exists():
         try:
             return read_database(path), {"path": str(path), "built": False, "reused": True}
@@ -496,6 +483,16 @@ def _database(cfg: SensingConfig, scenario: Any, workdir: Path, progress: bool) 
     }
 
 
+def _database_in(
+    cfg: SensingConfig, scenario: Any, workdir: str | Path | None, progress: bool
+) -> tuple[Any, dict]:
+    """:func:`_database` in ``workdir``, or in a temporary folder removed after."""
+    if workdir is not None:
+        return _database(cfg, scenario, Path(workdir), progress)
+    with tempfile.TemporaryDirectory(prefix="swarm-sensing-") as tmp:
+        return _database(cfg, scenario, Path(tmp), progress)
+
+
 def run_experiment(
     cfg: SensingConfig, *, progress: bool = True, workdir: str | Path | None = None
 ) -> dict[str, Any]:
@@ -504,16 +501,22 @@ def run_experiment(
 
     cfg.check()
     scenario = load_scenario(cfg.scenario)
-    tmp = None
-    if workdir is None:
-        tmp = tempfile.TemporaryDirectory(prefix="swarm-sensing-")
-        workdir = tmp.name
     t0 = time.perf_counter()
-    try:
-        db, db_info = _database(cfg, scenario, Path(workdir), progress)
-    finally:
-        if tmp is not None:
-            tmp.cleanup()
+    first_world = 0
+    if cfg.in_world:
+        from swarm.app.sensing_world import mission_scenario
+
+        scenario, first_world = mission_scenario(
+            scenario, cfg.sensing_start_s, cfg.steps, cfg.horizon
+        )
+    db, db_info = _database_in(cfg, scenario, workdir, progress)
+    if cfg.in_world:
+        from swarm.app.sensing_world import run_world_experiment
+
+        res = run_world_experiment(cfg, scenario, db, first_world, progress=progress)
+        res["database"] = db_info
+        res["seconds"]["setup"] += res["seconds"].pop("start", 0.0) - t0
+        return res
     sur = VelocitySurrogate(db)
     t_steps, ny, nx = sur.shape
     first = t_steps - cfg.steps if cfg.first_step is None else cfg.first_step
@@ -570,18 +573,18 @@ def run_experiment(
         records = list(tqdm(it, total=len(seeds), desc="seeds", disable=not progress, unit="seed"))
     t2 = time.perf_counter()
     methods: dict[str, dict[str, list[float]]] = {}
-    for m in cfg.methods:
+    for m in cfg.method_list:
         methods[m] = {}
         for key in _METRICS:
             arr = np.array([[r["methods"][m]["per_step"][s][key] for s in range(cfg.steps)]
                             for r in records])  # fmt: skip
             med = [float(np.nanmedian(col)) if np.isfinite(col).any() else None for col in arr.T]
             methods[m][key] = med  # type: ignore[assignment]
-    final = {m: {key: methods[m][key][-1] for key in _METRICS} for m in cfg.methods}
+    final = {m: {key: methods[m][key][-1] for key in _METRICS} for m in cfg.method_list}
     ratios = {}
-    if "random" in cfg.methods:
+    if "random" in cfg.method_list:
         rr = np.array([r["methods"]["random"]["per_step"][-1]["param_rmse"] for r in records])
-        for m in cfg.methods:
+        for m in cfg.method_list:
             mm = np.array([r["methods"][m]["per_step"][-1]["param_rmse"] for r in records])
             ratios[m] = float(np.median(rr) / np.median(mm)) if np.median(mm) > 0 else None
     return {
@@ -724,7 +727,12 @@ def run_cli(args: argparse.Namespace) -> dict[str, Any]:
         first_step=args.first_step,
         starts=_starts_arg(args.starts),
         min_separation_m=args.min_separation,
-        methods=tuple(args.methods),
+        methods=tuple(args.methods) if args.methods else None,
+        measure=args.measure,
+        depth_error_m=args.depth_error,
+        draft_m=args.draft,
+        sensing_start_s=args.sensing_start,
+        calibration_seeds=args.calibration_seeds,
         workers=args.workers,
         retrack_m=args.retrack,
         model_error_scale=args.model_error_scale,
@@ -732,12 +740,17 @@ def run_cli(args: argparse.Namespace) -> dict[str, Any]:
     progress = not args.no_progress and not args.json
     res = run_experiment(cfg, progress=progress, workdir=out)
     public = {k: v for k, v in res.items() if not k.startswith("_")}
+    table, figures = markdown_table, write_figures
+    if cfg.in_world:
+        from swarm.app.sensing_world_report import world_figures, world_markdown
+
+        table, figures = world_markdown, world_figures
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        (out / "table.md").write_text(markdown_table(res))
+        (out / "table.md").write_text(table(res))
         (out / "results.json").write_text(json.dumps(public, indent=2) + "\n")
-        public["figures"] = write_figures(res, out)
+        public["figures"] = figures(res, out)
     if not args.json:
-        print(markdown_table(res), end="")
+        print(table(res), end="")
     public.pop("records", None) if args.json else None
     return public

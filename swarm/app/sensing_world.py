@@ -1,0 +1,737 @@
+"""The sensing experiment in the mission's configuration: a world that is not the model.
+
+:func:`run_world_seed` flies every method of :mod:`swarm.app.sensing_experiment`
+against a :class:`~swarm.world.model.World` whose hidden truth is not the
+ground's flood model (``truth="model-error"``: a finer grid and a correlated
+rain perturbation, :mod:`swarm.world.truth`; ``"same-model"``: the idealised
+setting, the model itself). For every planning step:
+
+1. each UAV chooses a drop in its reach (``planned``: the mission's planning
+   step :func:`swarm.sensing.step.plan_step` on the local surrogate of the
+   current posterior, A-optimal, with velocity and depth rows; the baselines
+   as in the cell experiment). No method drops where the posterior predicts
+   water shallower than the drifter's draft with 90 % confidence
+   (:func:`dry_mask`); a UAV with no such cell in reach repositions without
+   dropping;
+2. the drifter goes in the world ``step_s - tau_s`` into the step and is
+   read at the step's end: velocity from two GPS fixes 10 s apart, depth from
+   its pressure sensor (2 cm), at its position. A drifter grounded in
+   shallow water (``stranded``) gives its depth, not its velocity;
+3. the ground's estimator updates the posterior on the flood model
+   (:func:`swarm.sensing.posterior.update_posterior`: local re-fit, full
+   model-error covariance; :func:`calibrate_model_error` measures the model
+   error's size and correlation beforehand on draws the mission never sees).
+
+Per step: the parameter RMSE against the truth, each parameter's posterior SD
+and 90 % interval, the set-membership width, the PCE paper's eq. 9 on the
+rows so far (labelled as that), strandings and drops below the draft.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import pairwise
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from swarm.errors import InfeasibleError, InputError
+from swarm.pce.database import CoefficientDatabase
+from swarm.pce.grid import GridInfo
+from swarm.sensing.design import criterion as design_criterion
+from swarm.sensing.measurement import MeasurementModel
+from swarm.sensing.model import VelocitySurrogate
+from swarm.sensing.posterior import (
+    FieldsFn,
+    ModelError,
+    Posterior,
+    Reads,
+    prior_posterior,
+    update_posterior,
+)
+from swarm.sensing.reachable import reachable_cells
+from swarm.sensing.step import PlanSettings, plan_step
+
+__all__ = [
+    "WORLD_TRUTHS",
+    "WorldProblem",
+    "calibrate_model_error",
+    "dry_mask",
+    "fields_function",
+    "run_world_seed",
+]
+
+#: Truths that are a :class:`~swarm.world.model.World` (drifters, depth, strandings).
+WORLD_TRUTHS = ("model-error", "same-model")
+
+#: One-sided 90 % quantile of a Gaussian: the draft rule's confidence.
+_Z90 = 1.2815515655446004
+
+#: The GPS read window of a drifter's velocity, s.
+READ_WINDOW_S = 10.0
+
+
+def fields_function(scenario: Any, *, workers: int = 1) -> FieldsFn:
+    """``fields(points)``: the scenario's flood model (vx, vy, depth) at normalised points."""
+    from swarm.pce.build import run_member
+
+    mean = np.array([p.mean for p in scenario.priors])
+    std = np.array([p.std for p in scenario.priors])
+
+    def one(x: NDArray[np.float64]) -> NDArray[np.float64]:
+        r = run_member(scenario, mean + std * x)
+        return np.stack([r["vx"], r["vy"], r["depth"]], axis=-1)
+
+    def fields(points: NDArray[np.float64]) -> NDArray[np.float64]:
+        pts = list(np.atleast_2d(points))
+        if workers <= 1 or len(pts) == 1:
+            return np.stack([one(p) for p in pts])
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=workers) as ex:  # the model releases the GIL
+            return np.stack(list(ex.map(one, pts)))
+
+    return fields
+
+
+@dataclass
+class WorldProblem:
+    """What every seed and method of the world experiment shares."""
+
+    scenario: Any
+    db: CoefficientDatabase
+    grid: GridInfo
+    first: int
+    steps: int
+    agents: int
+    horizon: int
+    radius_m: float
+    step_s: float
+    tau_s: float
+    starts: NDArray[np.int64]
+    lanes: list[NDArray[np.float64]]
+    truth: str
+    truth_spec: Any
+    measure: str
+    delta_m_s: float
+    depth_error_m: float
+    draft_m: float
+    min_separation_m: float
+    criterion: str
+    model_error: ModelError
+    prior: Posterior
+    fields: FieldsFn
+    methods: tuple[str, ...]
+
+    @property
+    def k(self) -> int:
+        """Number of parameters."""
+        return len(self.db.priors)
+
+    @property
+    def uses_depth(self) -> bool:
+        """Whether drops measure the depth as well as the velocity."""
+        return self.measure == "velocity+depth"
+
+
+def _world(pb: WorldProblem, xi: NDArray[np.float64], seed: int) -> Any:
+    from swarm.world.model import World
+
+    return World(
+        pb.scenario, xi, truth=pb.truth_spec, first_step=pb.first, seed=seed,
+        draft_m=pb.draft_m, depth_error_m=pb.depth_error_m,
+    )  # fmt: skip
+
+
+def calibrate_model_error(
+    pb: WorldProblem, seeds: list[int], *, points: int = 400
+) -> tuple[ModelError, dict[str, Any]]:
+    """The flood model's error against the world, measured on draws the mission never sees.
+
+    For each seed: parameters from the prior, the world at them and the flood
+    model at them; at ``points`` random wet points (true depth at least the
+    draft) of every sensing step, the truth read at the point against the
+    model read bilinearly there. Fitted: the floor and relative part of each
+    observable's error SD (least squares on squared errors binned by the
+    model's value), and the correlation length and time from the
+    residuals' empirical correlation (pairs within and across steps).
+    """
+    rng = np.random.default_rng([len(seeds), 4242])
+    rows: list[tuple[int, float, float, float, float, float]] = []  # kind, x, y, t, model, err
+    for seed in seeds:
+        xi = np.clip(np.random.default_rng([seed, 7]).standard_normal(pb.k), -2.5, 2.5)
+        world = _world(pb, xi, seed)
+        model = pb.fields(xi[None])[0]  # (T, ny, nx, 3)
+        for s in range(pb.steps):
+            t = pb.first + s
+            mission_s = (s + 1) * pb.step_s
+            xs = rng.uniform(0, pb.grid.extent_m[0], points * 4)
+            ys = rng.uniform(0, pb.grid.extent_m[1], points * 4)
+            kept = 0
+            for x, y in zip(xs, ys, strict=True):
+                h = world.depth_at(mission_s, x, y)
+                if h < pb.draft_m:
+                    continue
+                vx, vy = world.velocity(mission_s, x, y)
+                fr, fc = pb.grid.fractional_cell(x, y)
+                m = _bilinear(model[t], fr, fc)
+                for q, v in enumerate((vx, vy, h)):
+                    rows.append((q, x, y, world.flood_time(mission_s), m[q], v - m[q]))
+                kept += 1
+                if kept >= points:
+                    break
+    if not rows:
+        raise InputError("model-error calibration: the world never has water above the draft")
+    arr = np.array(rows)
+    fit: dict[str, Any] = {"seeds": seeds, "points": int(arr.shape[0] // 3)}
+    floors, rels = [], []
+    for kinds in ((0, 1), (2,)):
+        sel = np.isin(arr[:, 0], kinds)
+        val, err = np.abs(arr[sel, 4]), arr[sel, 5]
+        floor2, rel2 = _floor_rel(val, err)
+        floors.append(np.sqrt(floor2))
+        rels.append(np.sqrt(rel2))
+    length, tcorr = _correlation(arr, floors, rels)
+    me = ModelError(
+        velocity_floor_m_s=float(floors[0]), velocity_rel=float(rels[0]),
+        depth_floor_m=float(floors[1]), depth_rel=float(rels[1]),
+        corr_length_m=length, corr_time_s=tcorr,
+    )  # fmt: skip
+    fit.update(
+        velocity_rms_m_s=float(np.sqrt(np.mean(arr[arr[:, 0] < 2, 5] ** 2))),
+        depth_rms_m=float(np.sqrt(np.mean(arr[arr[:, 0] == 2, 5] ** 2))),
+    )
+    return me, fit
+
+
+def _bilinear(field: NDArray[np.float64], fr: float, fc: float) -> NDArray[np.float64]:
+    """(3,) a (ny, nx, 3) field read bilinearly at a fractional (row, col), clamped."""
+    from swarm.sensing.inverse import bilinear_stencil
+
+    ny, nx = field.shape[:2]
+    corners, w = bilinear_stencil(np.array([[fr, fc]]), ny, nx)
+    return np.asarray((w[0][:, None] * field[corners[0, :, 0], corners[0, :, 1]]).sum(axis=0))
+
+
+def _floor_rel(val: NDArray[np.float64], err: NDArray[np.float64]) -> tuple[float, float]:
+    """(floor^2, rel^2) of ``E[err^2] = floor^2 + rel^2 val^2``, fitted on value bins."""
+    edges = np.unique(np.quantile(val, np.linspace(0, 1, 11)))
+    xs, ys = [], []
+    for lo, hi in pairwise(edges):
+        sel = (val >= lo) & (val <= hi)
+        if sel.sum() >= 5:
+            xs.append(float(np.mean(val[sel] ** 2)))
+            ys.append(float(np.mean(err[sel] ** 2)))
+    if len(xs) < 2:
+        return float(np.mean(err**2)), 0.0
+    a = np.column_stack([np.ones(len(xs)), xs])
+    from scipy.optimize import nnls
+
+    coef, _ = nnls(a, np.array(ys))
+    return float(coef[0]), float(coef[1])
+
+
+def _correlation(
+    arr: NDArray[np.float64], floors: list[float], rels: list[float]
+) -> tuple[float, float]:
+    """Correlation length (m) and time (s) of the standardised model errors."""
+    sd = np.where(
+        arr[:, 0] == 2,
+        np.hypot(floors[1], rels[1] * np.abs(arr[:, 4])),
+        np.hypot(floors[0], rels[0] * np.abs(arr[:, 4])),
+    )
+    z = arr[:, 5] / np.maximum(sd, 1e-12)
+    rng = np.random.default_rng(5)
+    n = len(z)
+    i = rng.integers(n, size=200_000)
+    j = rng.integers(n, size=200_000)
+    same = (arr[i, 0] == arr[j, 0]) & (i != j)
+    i, j = i[same], j[same]
+    d = np.hypot(arr[i, 1] - arr[j, 1], arr[i, 2] - arr[j, 2])
+    dt = np.abs(arr[i, 3] - arr[j, 3])
+    prod = z[i] * z[j]
+    # correlation at small time lags as a function of distance, then at small distances over time
+    length = _fit_scale(d[dt < 1.0], prod[dt < 1.0], gaussian=True, default=300.0)
+    tcorr = _fit_scale(dt[d < 0.3 * length], prod[d < 0.3 * length], gaussian=False, default=900.0)
+    return length, tcorr
+
+
+def _fit_scale(
+    lag: NDArray[np.float64], prod: NDArray[np.float64], *, gaussian: bool, default: float
+) -> float:
+    """Scale of exp(-lag^2 / 2 L^2) (``gaussian``) or exp(-lag / L) fitted to binned products."""
+    if lag.size < 100 or not (lag > 0).any():
+        return default
+    edges = np.quantile(lag, np.linspace(0, 1, 16))
+    best, best_l = np.inf, default
+    centres, corr = [], []
+    for lo, hi in pairwise(edges):
+        sel = (lag >= lo) & (lag < hi)
+        if sel.sum() >= 20:
+            centres.append(float(lag[sel].mean()))
+            corr.append(float(prod[sel].mean()))
+    if not centres:
+        return default
+    c0 = max(corr[0], 1e-3)
+    lc, cc = np.array(centres), np.array(corr) / c0
+    for scale in np.geomspace(max(lc.max() * 1e-3, 1e-3), lc.max() * 20.0, 400):
+        model = np.exp(-0.5 * (lc / scale) ** 2) if gaussian else np.exp(-lc / scale)
+        e = float(((cc - model) ** 2).sum())
+        if e < best:
+            best, best_l = e, float(scale)
+    return best_l
+
+
+def _lanes(
+    prone: NDArray[np.bool_], j: int, radius: float, spacing: tuple[float, float]
+) -> list[NDArray[np.float64]]:
+    """Boustrophedon sweep of the flood-prone bounding box, one strip per UAV (metres)."""
+    hx, hy = spacing
+    rows, cols = np.nonzero(prone)
+    if len(rows) == 0:
+        rows, cols = np.nonzero(np.ones_like(prone))
+    x0, x1 = cols.min() * hx, cols.max() * hx
+    y0, y1 = rows.min() * hy, rows.max() * hy
+    out = []
+    edges = np.linspace(y0, y1, j + 1)
+    for u in range(j):
+        lo, hi = edges[u], edges[u + 1]
+        n = max(1, int(np.ceil((hi - lo) / radius)) + 1)
+        ys = np.linspace(lo, hi, n)
+        pts = []
+        for i, y in enumerate(ys):
+            xa, xb = (x0, x1) if i % 2 == 0 else (x1, x0)
+            pts += [(xa, y), (xb, y)]
+        out.append(np.array(pts))
+    return out
+
+
+def _advance(
+    path: NDArray[np.float64], s0: float, dist: float
+) -> tuple[NDArray[np.float64], float]:
+    """Point at arc length s0 + dist along a polyline (clamped at its end, then reversed)."""
+    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    total = float(seg.sum())
+    s = s0 + dist
+    if total <= 0:
+        return path[0], s
+    s_eff = s % (2 * total)
+    if s_eff > total:
+        s_eff = 2 * total - s_eff
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    i = int(np.clip(np.searchsorted(cum, s_eff) - 1, 0, len(seg) - 1))
+    f = (s_eff - cum[i]) / seg[i] if seg[i] > 0 else 0.0
+    return path[i] + f * (path[i + 1] - path[i]), s
+
+
+# ---------------------------------------------------------------------------------- runs
+def dry_mask(
+    post: Posterior, steps: range, draft_m: float, model_error: ModelError
+) -> NDArray[np.bool_]:
+    """(ny, nx) cells where the predicted depth is below the draft at 90 % confidence.
+
+    At any of ``steps`` (database steps): ``h - 1.28 sd < draft`` with ``h``
+    the local fit's depth at the posterior mean and ``sd`` its predictive
+    standard deviation (posterior, fit residual and model error).
+    """
+    f = post.fit
+    dry = np.zeros(f.values.shape[1:3], dtype=bool)
+    for t in steps:
+        j = f.jac[t, :, :, 2, :]  # (ny, nx, k)
+        h = f.values[t, :, :, 2] + j @ (post.mean - f.centre)
+        var = np.einsum("yxi,ij,yxj->yx", j, post.cov, j) + f.residual_sd[t, :, :, 2] ** 2
+        kind = np.full(h.size, 2)
+        var = var + model_error.sd(kind, h.ravel()).reshape(h.shape) ** 2
+        dry |= h - _Z90 * np.sqrt(var) < draft_m
+    return dry
+
+
+class _WorldRun:
+    """One method on one seed, in the world."""
+
+    def __init__(self, pb: WorldProblem, method: str, seed: int, world: Any, xi_true: Any):
+        self.pb, self.method, self.world, self.xi_true = pb, method, world, xi_true
+        self.rng = np.random.default_rng([seed, 11, sum(map(ord, method))])
+        self.post = pb.prior
+        self.reads: list[tuple[Any, ...]] = []
+        self.track: list[list[list[int] | None]] = []
+        self.path_s = np.zeros(pb.agents)
+        self.path_started = np.zeros(pb.agents, dtype=bool)
+        self.stranded = 0
+        self.below_draft = 0
+        self.off_map = 0
+        self.skipped = 0
+
+    # -- choices ---------------------------------------------------------------------
+    def _measurement(self) -> MeasurementModel:
+        pb = self.pb
+        depth = pb.depth_error_m if pb.uses_depth else None
+        return MeasurementModel(delta_m_s=pb.delta_m_s, model_error_scale=1.0, depth_error_m=depth)
+
+    def _info(self) -> NDArray[np.float64]:
+        """The posterior's information matrix (the planner's prior)."""
+        return np.asarray(np.linalg.inv(self.post.cov), dtype=np.float64)
+
+    def _surrogate(self) -> VelocitySurrogate:
+        return VelocitySurrogate(self.post.fit.database(self.pb.db, self.pb.model_error))
+
+    def choose(self, pos: NDArray[np.int64], t: int) -> list[NDArray[np.int64] | None]:
+        """Each UAV's drop cell, or None: no predicted-wet cell in reach (it repositions)."""
+        pb = self.pb
+        h = min(pb.horizon, pb.db.times_s.size - t)
+        dry = dry_mask(self.post, range(t, t + 1), pb.draft_m, pb.model_error)
+        able = [u for u in range(pb.agents) if self._reach(pos[u], dry) is not None]
+        out: list[NDArray[np.int64] | None] = [None] * pb.agents
+        if not able:
+            return out
+        if self.method in ("planned", "paper"):
+            sur = self._surrogate()
+            crit = pb.criterion if self.method == "planned" else "paper"
+            no_fly = dry_mask(self.post, range(t, t + h), pb.draft_m, pb.model_error)
+            settings = PlanSettings(
+                horizon=h, criterion=crit, radius_m=pb.radius_m,
+                min_separation_m=pb.min_separation_m, certify=False,
+            )  # fmt: skip
+            past = self._past_rows() if crit == "paper" else None
+            try:
+                plan = plan_step(
+                    sur, (self.post.mean, self._info()), pos[able], settings,
+                    step=t, spacing=pb.grid.spacing, measurement=self._measurement(),
+                    no_fly=no_fly, past_rows=past,
+                )  # fmt: skip
+            except InfeasibleError:  # wet later in the horizon is too strict: this step only
+                settings = PlanSettings(
+                    horizon=1, criterion=crit, radius_m=pb.radius_m,
+                    min_separation_m=pb.min_separation_m, certify=False,
+                )  # fmt: skip
+                plan = plan_step(
+                    sur, (self.post.mean, self._info()), pos[able], settings,
+                    step=t, spacing=pb.grid.spacing, measurement=self._measurement(),
+                    no_fly=dry, past_rows=past,
+                )  # fmt: skip
+            for i, u in enumerate(able):
+                out[u] = plan.first[i]
+            return out
+        taken: list[NDArray[np.int64]] = []
+        for u in able:
+            cand = self._reach(pos[u], dry)
+            assert cand is not None
+            cand = cand[self._free(cand, taken)]
+            if len(cand) == 0:
+                continue
+            if self.method == "random":
+                pick = cand[int(self.rng.integers(len(cand)))]
+            elif self.method == "max_variance":
+                pick = cand[int(np.argmax(self._variance(cand, t)))]
+            else:
+                pick = self._lawn(u, pos[u], cand)
+            out[u] = pick
+            taken.append(pick)
+        return out
+
+    def _reach(self, cell: NDArray[np.int64], dry: NDArray[np.bool_]) -> NDArray[np.int64] | None:
+        pb = self.pb
+        try:
+            return reachable_cells(
+                (int(cell[0]), int(cell[1])), pb.radius_m, pb.grid.spacing, pb.grid.shape,
+                no_fly=dry,
+            )  # fmt: skip
+        except InfeasibleError:
+            return None
+
+    def _free(self, cells: NDArray[np.int64], taken: list[NDArray[np.int64]]) -> NDArray[np.bool_]:
+        hx, hy = self.pb.grid.spacing
+        sep = self.pb.min_separation_m
+        ok = np.ones(len(cells), dtype=bool)
+        for o in taken:
+            d2 = ((cells[:, 0] - o[0]) * hy) ** 2 + ((cells[:, 1] - o[1]) * hx) ** 2
+            ok &= (d2 >= sep * sep) & ~((cells[:, 0] == o[0]) & (cells[:, 1] == o[1]))
+        return ok
+
+    def _variance(self, cells: NDArray[np.int64], t: int) -> NDArray[np.float64]:
+        """Predicted variance of a drop's whitened reads under the posterior."""
+        rows = self._measurement().rows(self._surrogate(), self.post.mean, t, cells)
+        return np.asarray(np.einsum("nri,ij,nrj->n", rows, self.post.cov, rows))
+
+    def _lawn(self, u: int, cell: NDArray[np.int64], cand: NDArray[np.int64]) -> NDArray[np.int64]:
+        pb = self.pb
+        here = pb.grid.centres_m(cell[None])[0]
+        lane = pb.lanes[u]
+        if not self.path_started[u]:
+            d = float(np.linalg.norm(lane[0] - here))
+            if d > pb.radius_m:
+                target = here + (lane[0] - here) * (pb.radius_m / d)
+            else:
+                self.path_started[u] = True
+                target, self.path_s[u] = _advance(lane, 0.0, pb.radius_m - d)
+        else:
+            target, self.path_s[u] = _advance(lane, float(self.path_s[u]), pb.radius_m)
+        xy = pb.grid.centres_m(cand)
+        return cand[int(np.argmin(((xy - target) ** 2).sum(axis=1)))]
+
+    def _reposition(self, cell: NDArray[np.int64], t: int) -> NDArray[np.int64]:
+        """One reach towards the nearest cell predicted wet (no drop)."""
+        pb = self.pb
+        dry = dry_mask(self.post, range(t, t + 1), pb.draft_m, pb.model_error)
+        wet = np.argwhere(~dry)
+        if len(wet) == 0:
+            return cell
+        hx, hy = pb.grid.spacing
+        d = np.hypot((wet[:, 0] - cell[0]) * hy, (wet[:, 1] - cell[1]) * hx)
+        goal = wet[int(np.argmin(d))]
+        reach = reachable_cells(
+            (int(cell[0]), int(cell[1])), pb.radius_m, pb.grid.spacing, pb.grid.shape
+        )
+        dd = np.hypot((reach[:, 0] - goal[0]) * hy, (reach[:, 1] - goal[1]) * hx)
+        return np.asarray(reach[int(np.argmin(dd))])
+
+    def _past_rows(self) -> NDArray[np.float64]:
+        if not self.reads:
+            return np.zeros((0, self.pb.k))
+        reads = self._reads()
+        idx, kind, _, _, _ = reads.stacked()
+        _, h, _ = self.post.fit.predict(self.post.mean, reads, kind, idx)
+        return h
+
+    # -- the world -------------------------------------------------------------------
+    def _reads(self) -> Reads:
+        pb = self.pb
+        if not self.reads:
+            return Reads.build(
+                [], np.zeros((0, 2)), np.zeros((0, 2)), [], np.zeros((0, 2)), 1.0, [], 1.0
+            )
+        r = list(zip(*self.reads, strict=True))
+        depth = np.array(r[5]) if pb.uses_depth else np.full(len(r[0]), np.nan)
+        return Reads.build(
+            r[0], np.array(r[1]), np.array(r[2]), r[3], np.array(r[4]), pb.delta_m_s, depth,
+            pb.depth_error_m,
+        )  # fmt: skip
+
+    def step(self, pos: NDArray[np.int64], s: int) -> tuple[NDArray[np.int64], dict[str, Any]]:
+        pb = self.pb
+        t = pb.first + s
+        picks = self.choose(pos, t)
+        drop_s = s * pb.step_s + (pb.step_s - pb.tau_s)
+        read_s = (s + 1) * pb.step_s
+        new_pos = pos.copy()
+        row: list[list[int] | None] = []
+        for u, cell in enumerate(picks):
+            if cell is None:
+                new_pos[u] = self._reposition(pos[u], t)
+                self.skipped += 1
+                row.append(None)
+                continue
+            new_pos[u] = cell
+            row.append([int(cell[0]), int(cell[1])])
+            x, y = pb.grid.centres_m(np.asarray(cell)[None])[0]
+            did = f"{self.method}-s{s}-u{u}"
+            self.world.drop(did, f"uav{u}", float(x), float(y), drop_s)
+            if self.world.depth_at(drop_s, float(x), float(y)) < pb.draft_m:
+                self.below_draft += 1
+            rd = self.world.read(did, read_s, READ_WINDOW_S)
+            if not pb.grid.contains_m(rd.x_m, rd.y_m):
+                self.off_map += 1
+                continue
+            vel = (np.nan, np.nan) if rd.stranded else rd.velocity
+            self.stranded += int(rd.stranded)
+            fr, fc = pb.grid.fractional_cell(rd.x_m, rd.y_m)
+            ft = self.world.flood_time(read_s)
+            self.reads.append((t, (fr, fc), (rd.x_m, rd.y_m), ft, vel, rd.depth_m))
+        self.track.append(row)
+        self.post = update_posterior(self._reads(), pb.fields, pb.model_error, self.post)
+        return new_pos, self.metrics()
+
+    def metrics(self) -> dict[str, Any]:
+        p = self.post
+        lo, hi = p.ci90
+        width = float(np.mean(p.membership.width)) if p.membership is not None else float("nan")
+        crit = float("nan")
+        if self.reads:
+            h = self._past_rows()
+            crit = float(design_criterion("paper", h, delta=self.pb.delta_m_s))
+        err = p.mean - self.xi_true
+        return {
+            "param_rmse": float(np.sqrt(np.mean(err**2))),
+            "posterior_sd": p.sd.tolist(),
+            "ci90_hit": ((lo <= self.xi_true) & (self.xi_true <= hi)).tolist(),
+            "a_opt": float(np.trace(p.cov)),
+            "interval_width": width,
+            "criterion": crit,
+            "measurements": float(len(self.reads)),
+            "refits": p.iterations,
+            "estimate_s": p.seconds,
+        }
+
+
+def run_world_seed(pb: WorldProblem, seed: int) -> dict[str, Any]:
+    """Every method of ``pb`` on one seed: per-step metrics, tracks, final estimate."""
+    xi_true = np.clip(np.random.default_rng([seed, 7]).standard_normal(pb.k), -2.5, 2.5)
+    world = _world(pb, xi_true, seed)
+    out: dict[str, Any] = {"seed": seed, "xi_true": xi_true.tolist(), "methods": {}}
+    for m in pb.methods:
+        run = _WorldRun(pb, m, seed, world, xi_true)
+        pos = pb.starts.copy()
+        rows = []
+        for s in range(pb.steps):
+            pos, met = run.step(pos, s)
+            rows.append(met)
+        lo, hi = run.post.ci90
+        out["methods"][m] = {
+            "per_step": rows, "track": run.track, "xi_hat": run.post.mean.tolist(),
+            "ci90": [lo.tolist(), hi.tolist()], "stranded": run.stranded,
+            "below_draft": run.below_draft, "off_map": run.off_map, "skipped": run.skipped,
+        }  # fmt: skip
+    return out
+
+
+# ---------------------------------------------------------------------------------- setup
+def mission_scenario(scenario: Any, start_s: float, steps: int, horizon: int) -> tuple[Any, int]:
+    """(the scenario run long enough for the mission, database step of planning step 0).
+
+    Planning step 0 covers flood time ``(start_s, start_s + dT]``: its reads
+    are at the output time ``start_s + dT``, database step ``start_s / dT``.
+    The scenario's duration is extended (never shortened) to hold every step
+    of the mission and of the last horizon.
+    """
+    import dataclasses
+
+    dt = float(scenario.output_dt_s)
+    if not (np.isfinite(start_s) and start_s >= 0):
+        raise InputError(f"--sensing-start must be >= 0 s, got {start_s}")
+    first = round(start_s / dt)
+    if abs(first * dt - start_s) > 1e-6:
+        raise InputError(f"--sensing-start {start_s:g} s is not a multiple of the {dt:g} s step")
+    need = (first + steps + horizon - 1) * dt
+    if need > scenario.duration_s:
+        scenario = dataclasses.replace(scenario, duration_s=need)
+    return scenario, first
+
+
+def build_world_problem(
+    cfg: Any, scenario: Any, db: CoefficientDatabase, first: int, *, progress: bool = False
+) -> tuple[WorldProblem, dict[str, Any]]:
+    """The shared part of the world experiment: starts, lanes, prior fit, model error."""
+    from swarm.sensing.reachable import reach_radius_m, spread_starts
+    from swarm.world.truth import TruthSpec
+
+    grid = db.grid
+    radius = reach_radius_m(cfg.speed_m_s, cfg.step_s, cfg.tau_s)
+    fields = fields_function(scenario, workers=1)
+    prior = prior_posterior(fields_function(scenario, workers=max(1, cfg.workers)), len(db.priors))
+    depth0 = prior.fit.values[first, :, :, 2]
+    vel_var = (prior.fit.jac[first, :, :, :2, :] ** 2).sum(axis=(-1, -2))
+    wet = depth0 >= cfg.draft_m
+    var = np.where(wet, vel_var, 0.0)
+    starts = (
+        np.array(cfg.starts, dtype=np.int64)
+        if cfg.starts is not None
+        else spread_starts(var, cfg.agents, radius, grid.spacing)
+    )
+    prone = prior.fit.values[first + cfg.steps - 1, :, :, 2] > scenario.flood_threshold_m
+    spec = TruthSpec(kind=cfg.truth)
+    pb = WorldProblem(
+        scenario=scenario, db=db, grid=grid, first=first, steps=cfg.steps, agents=cfg.agents,
+        horizon=cfg.horizon, radius_m=radius, step_s=float(scenario.output_dt_s), tau_s=cfg.tau_s,
+        starts=starts, lanes=_lanes(prone, cfg.agents, radius, grid.spacing), truth=cfg.truth,
+        truth_spec=spec, measure=cfg.measure, delta_m_s=cfg.delta_m_s,
+        depth_error_m=cfg.depth_error_m, draft_m=cfg.draft_m,
+        min_separation_m=cfg.min_separation_m, criterion=cfg.criterion,
+        model_error=ModelError(), prior=prior, fields=fields, methods=cfg.method_list,
+    )  # fmt: skip
+    seeds = [100_000 + i for i in range(cfg.calibration_seeds)]
+    me, info = calibrate_model_error(pb, seeds)
+    pb.model_error = me
+    info["model_error"] = {
+        "velocity_floor_m_s": me.velocity_floor_m_s, "velocity_rel": me.velocity_rel,
+        "depth_floor_m": me.depth_floor_m, "depth_rel": me.depth_rel,
+        "corr_length_m": me.corr_length_m, "corr_time_s": me.corr_time_s,
+    }  # fmt: skip
+    return pb, info
+
+
+def summarise(
+    records: list[dict[str, Any]], methods: tuple[str, ...], steps: int
+) -> dict[str, Any]:
+    """Per-step medians per method, CI coverage, strandings, and bootstrap ratio intervals."""
+    out: dict[str, Any] = {}
+    for m in methods:
+        per = [r["methods"][m]["per_step"] for r in records]
+        med: dict[str, Any] = {}
+        for key in ("param_rmse", "a_opt", "interval_width", "criterion", "measurements"):
+            arr = np.array([[p[s][key] for s in range(steps)] for p in per], dtype=np.float64)
+            med[key] = [float(np.nanmedian(c)) if np.isfinite(c).any() else None for c in arr.T]
+        sd = np.array([[p[s]["posterior_sd"] for s in range(steps)] for p in per])  # (n, S, k)
+        med["posterior_sd"] = np.median(sd, axis=0).tolist()
+        hits = np.array([p[-1]["ci90_hit"] for p in per], dtype=bool)
+        med["ci90_coverage"] = float(hits.mean())
+        for key in ("stranded", "below_draft", "off_map", "skipped"):
+            med[key] = int(sum(r["methods"][m][key] for r in records))
+        out[m] = med
+    return out
+
+
+def ratio_intervals(
+    records: list[dict[str, Any]], methods: tuple[str, ...], *, draws: int = 2000
+) -> dict[str, Any]:
+    """Median final RMSE of ``planned`` over each other method's, with a 90 % bootstrap interval.
+
+    Seeds are resampled in pairs (both methods ran on the same seed's world).
+    """
+    if "planned" not in methods:
+        return {}
+    rng = np.random.default_rng(2026)
+    final = {m: np.array([r["methods"][m]["per_step"][-1]["param_rmse"] for r in records])
+             for m in methods}  # fmt: skip
+    n = len(records)
+    out: dict[str, Any] = {}
+    for m in methods:
+        if m == "planned":
+            continue
+        point = float(np.median(final["planned"]) / np.median(final[m]))
+        idx = rng.integers(n, size=(draws, n))
+        boot = np.median(final["planned"][idx], axis=1) / np.median(final[m][idx], axis=1)
+        lo, hi = np.quantile(boot, [0.05, 0.95])
+        out[f"planned/{m}"] = {"ratio": point, "ci90": [float(lo), float(hi)]}
+    return out
+
+
+def run_world_experiment(
+    cfg: Any, scenario: Any, db: CoefficientDatabase, first: int, *, progress: bool = False
+) -> dict[str, Any]:
+    """Every seed and method in the world; the experiment's result dict (see the CLI)."""
+    import time
+    from concurrent.futures import ThreadPoolExecutor
+
+    from tqdm import tqdm
+
+    t0 = time.perf_counter()
+    if scenario.parameter_names != tuple(p.name for p in db.priors):
+        raise InputError("the database's parameters are not the scenario's")
+    if first + cfg.steps > db.times_s.size:
+        raise InputError(f"{cfg.steps} steps from step {first} exceed the database's steps")
+    pb, calib = build_world_problem(cfg, scenario, db, first, progress=progress)
+    t1 = time.perf_counter()
+    seeds = list(range(cfg.seed_offset, cfg.seed_offset + cfg.seeds))
+    with ThreadPoolExecutor(max_workers=max(1, cfg.workers)) as ex:
+        it = ex.map(lambda s: run_world_seed(pb, s), seeds)
+        records = list(tqdm(it, total=len(seeds), desc="seeds", disable=not progress, unit="seed"))
+    t2 = time.perf_counter()
+    methods = summarise(records, pb.methods, cfg.steps)
+    final = {m: {key: methods[m][key][-1] for key in ("param_rmse", "a_opt", "interval_width",
+                                                      "criterion", "measurements")}
+             for m in pb.methods}  # fmt: skip
+    for m in pb.methods:
+        final[m]["ci90_coverage"] = methods[m]["ci90_coverage"]
+    return {
+        "scenario": cfg.scenario, "truth": cfg.truth, "criterion": cfg.criterion,
+        "measure": cfg.measure, "agents": cfg.agents, "horizon": cfg.horizon, "seeds": cfg.seeds,
+        "steps": cfg.steps, "first_step": first, "sensing_start_s": cfg.sensing_start_s,
+        "delta_m_s": cfg.delta_m_s, "depth_error_m": cfg.depth_error_m, "draft_m": cfg.draft_m,
+        "min_separation_m": cfg.min_separation_m, "estimator": "posterior",
+        "reach_radius_m": pb.radius_m, "starts": pb.starts.tolist(), "calibration": calib,
+        "param_names": [p.name for p in db.priors], "methods": methods, "final": final,
+        "ratios": ratio_intervals(records, pb.methods),
+        "seconds": {"start": t0, "setup": t1 - t0, "runs": t2 - t1},
+        "records": records, "_pb": pb,
+    }  # fmt: skip
