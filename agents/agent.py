@@ -79,7 +79,7 @@ from agents.database import DatabaseFetch
 from agents.flight import UNIT_GRID, Flight, Leg, Worker, run_in_thread, run_inline
 from agents.modes import Command, Home, Link, Mode, StepOutcome, StepReason
 from agents.outbox import Outbox
-from agents.planning import StepPlanner
+from agents.planning import StepPlanner, local_surrogate
 from agents.progress import Courier, Progress
 from agents.report import (
     SCHEMA,
@@ -114,7 +114,7 @@ from swarm.messages import (
     PlanIntent,
 )
 from swarm.pce.database import CoefficientDatabase, GridInfo
-from swarm.sensing.model import VelocitySurrogate
+from swarm.sensing.model import FieldSurrogate, VelocitySurrogate
 from swarm.sensing.reachable import reach_radius_m
 
 __all__ = ["Agent", "AgentConfig", "run_inline"]
@@ -172,6 +172,8 @@ class Agent:
         self._subs: list[Subscription] = []
         self.db: CoefficientDatabase | None = None
         self.sur: VelocitySurrogate | None = None
+        #: planning steps at which this UAV had no water in reach (moved, did not drop)
+        self.dry_steps: set[int] = set()
         self.db_sha = ""
         self.fetch = DatabaseFetch(self.id, transport, cfg.data_dir, worker=worker,
                                    post=self._post)  # fmt: skip
@@ -599,16 +601,22 @@ class Agent:
         est: FloodEstimate | None, *, team: list[str], step: int,
     ) -> NDArray[np.int64]:  # fmt: skip
         """The planner's call, in one place: the team's drop cells (j, h, 2) from ``starts``
-        at database step ``t`` on the prior ``est`` (None: the model's prior)."""
-        xi = np.zeros(sur.k)
-        info = np.eye(sur.k)
+        at database step ``t`` on the posterior ``est`` (None: the model's prior), on the
+        estimate's local surrogate where it holds step ``t``, else on the database's PCE.
+        A UAV with no water in reach moves towards it and does not drop (:attr:`dry_steps`)."""
+        used: FieldSurrogate = sur
+        xi, cov = np.zeros(sur.k), np.eye(sur.k)
         if est is not None and est.database_sha256 == self.db_sha:
             xi = np.asarray(est.xi, dtype=np.float64)
-            info = np.linalg.inv(np.asarray(est.cov, dtype=np.float64))
-            info = 0.5 * (info + info.T)
-        plan = self.planner.solve(sur, (xi, info), starts, team, step=step, db_step=t,
-                                  spacing=self._spacing())  # fmt: skip
-        return plan.cells
+            cov = np.asarray(est.cov, dtype=np.float64)
+            local = local_surrogate(est)
+            if local is not None and local.first <= t < local.shape[0]:
+                used = local
+        wet = self.planner.solve(used, (xi, cov), starts, team, step=step, db_step=t,
+                                 spacing=self._spacing())  # fmt: skip
+        if not wet.able[team.index(self.id)]:
+            self.dry_steps.add(step)
+        return wet.cells()
 
     # ------------------------------------------------------------------ one step
     def start_step(self, step: int) -> None:
@@ -638,7 +646,9 @@ class Agent:
         self.plans.append((step, team, np.asarray(cells).copy()))
         # with no database there is no route and no vehicle: the drop happens right here
         drop_by = (step + 1) * self.cfg.step_s - self.cfg.read_window_s - 1.0 if route else -np.inf
-        self.flight.begin_leg(Leg(step, t, cell, drop_by, tuple(route)), self.cfg.alt_m)
+        drop = step not in self.dry_steps
+        self.flight.begin_leg(Leg(step, t, cell, drop_by, tuple(route), drop=drop),
+                              self.cfg.alt_m)  # fmt: skip
         log.info("agent %s: step %d, team %s, to %s", self.id, step, team, cell)
 
     def _route(self, step: int, t: int, cell: Cell) -> list[tuple[float, float]]:
@@ -693,6 +703,14 @@ class Agent:
         f, leg = self.flight, self.flight.leg
         assert leg is not None
         f.leg = None
+        if not leg.drop:  # no water in reach: the UAV moved towards it, a drifter would strand
+            log.warning("agent %s: step %d: no cell in reach is predicted deeper than the "
+                        "draft (%g m): moved towards water, no drop", self.id, leg.step,
+                        self.cfg.draft_m)  # fmt: skip
+            self.progress.not_flown([leg.step], StepOutcome.SKIPPED, StepReason.NO_WATER,
+                                    f"no water deeper than {self.cfg.draft_m:g} m in reach")  # fmt: skip
+            self._save()
+            return
         if f.vehicle is not None and not f.ready:
             # no autopilot, no release: a drop event now would be data about nothing
             log.error("agent %s: step %d: no drop, the autopilot is not connected (%s)",

@@ -51,9 +51,13 @@ class AgentConfig:
     tau_s: float = 60.0
     horizon: int = 2
     criterion: str = "a_opt"
-    min_separation_m: float = 0.0
+    min_separation_m: float = 100.0
     #: the drifters' velocity error bound (uniform), m/s: the planner's error model
     velocity_error_m_s: float = 0.05
+    #: SD of a drifter's depth read, m (None: no depth sensor, velocity only)
+    depth_error_m: float | None = 0.02
+    #: depth a drifter needs to float, m: no drop planned where the water is shallower
+    draft_m: float = 0.05
     #: how a plan not proven optimal is certified: cvxpy (the SDP), fw, off, or auto (cvxpy
     #: up to x5 real time, fw faster)
     certify: str = "auto"
@@ -79,6 +83,10 @@ class AgentConfig:
         reach_radius_m(self.speed_m_s, self.step_s, self.tau_s)
         if not self.velocity_error_m_s > 0:
             raise InputError(f"velocity_error_m_s must be > 0, got {self.velocity_error_m_s}")
+        if self.depth_error_m is not None and not self.depth_error_m > 0:
+            raise InputError(f"depth_error_m must be > 0 (or none), got {self.depth_error_m}")
+        if not self.draft_m >= 0:
+            raise InputError(f"draft_m must be >= 0, got {self.draft_m}")
         if self.certify not in ("auto", "cvxpy", "fw", "off"):
             raise InputError(f"certify must be auto, cvxpy, fw or off, got {self.certify!r}")
         if not self.tour_home_m >= 0:

@@ -96,8 +96,10 @@ class PlanningSection(_Section):
     step_s: Annotated[float, Field(gt=0)] = 90.0
     tau_s: Annotated[float, Field(ge=0)] = 60.0
     alt_m: Annotated[float, Field(gt=0)] = 50.0
-    min_separation_m: Annotated[float, Field(ge=0)] = 0.0
+    min_separation_m: Annotated[float, Field(ge=0)] = 100.0
     velocity_error_m_s: Annotated[float, Field(gt=0)] = 0.05
+    depth_error_m: Annotated[float, Field(ge=0)] = 0.02
+    draft_m: Annotated[float, Field(ge=0)] = 0.05
     certify: Literal["auto", "cvxpy", "fw", "off"] = "auto"
     read_window_s: Annotated[float, Field(gt=0)] = 10.0
     state_hz: Annotated[float, Field(gt=0)] = 2.0

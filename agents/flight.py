@@ -78,6 +78,8 @@ class Leg:
     drop_by_s: float
     route: tuple[Point, ...] = ()
     sent: bool = False
+    #: False: no water in reach (the draft rule): fly to ``cell`` and do not drop
+    drop: bool = True
 
 
 def waypoints(grid: GridInfo, points: NDArray[np.float64]) -> list[Point]:

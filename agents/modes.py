@@ -91,3 +91,4 @@ class StepReason(StrEnum):
     HELD = "held"  # the operator held the agent
     RECALLED = "recalled"  # the operator recalled the agent
     RELEASE_FAILED = "release_failed"  # the vehicle's release raised: no drifter, no event
+    NO_WATER = "no_water"  # no cell in reach predicted deeper than the drifter's draft

@@ -23,12 +23,20 @@ from numpy.typing import NDArray
 from agents.flight import Post, Worker, run_in_thread
 from agents.report import PlanCertificate
 from swarm.errors import SwarmError
+from swarm.messages import FloodEstimate
+from swarm.sensing.local import LocalSurrogate, WetPlan, plan_wet_step
 from swarm.sensing.measurement import MeasurementModel
-from swarm.sensing.model import VelocitySurrogate
+from swarm.sensing.model import FieldSurrogate
 from swarm.sensing.reachable import reach_radius_m
-from swarm.sensing.step import PlanSettings, StepPlan, certify_plan, plan_step
+from swarm.sensing.step import PlanSettings, StepPlan, certify_plan
 
-__all__ = ["AUTO_CVXPY_MAX_SCALE", "CERTIFY_CHOICES", "StepPlanner", "resolve_certify"]
+__all__ = [
+    "AUTO_CVXPY_MAX_SCALE",
+    "CERTIFY_CHOICES",
+    "StepPlanner",
+    "local_surrogate",
+    "resolve_certify",
+]
 
 log = logging.getLogger(__name__)
 
@@ -37,6 +45,17 @@ log = logging.getLogger(__name__)
 #: three agents at x30 on 2 cores the SDP took 1.6-24 s a step, Frank-Wolfe 0.03-0.23 s)
 CERTIFY_CHOICES = ("auto", "cvxpy", "fw", "off")
 AUTO_CVXPY_MAX_SCALE = 5.0
+
+
+def local_surrogate(est: FloodEstimate) -> LocalSurrogate | None:
+    """The estimate's local surrogate (the ground's re-fit around the posterior), if it has one."""
+    if est.local_jacobian is None or est.local_error is None:
+        return None
+    n = est.local_jacobian.shape[0]
+    values = np.concatenate(
+        [np.asarray(est.velocity[:n]), np.asarray(est.depth[:n])[..., None]], axis=-1
+    )
+    return LocalSurrogate(est.xi, est.first_step, values, est.local_jacobian, est.local_error)
 
 
 def resolve_certify(certify: str, time_scale: float) -> str:
@@ -55,7 +74,11 @@ class StepPlanner:
     horizon, criterion, radius_m, min_separation_m
         The agent's planning settings (:class:`~swarm.sensing.step.PlanSettings`).
     measurement : MeasurementModel
-        The error model of a drop's reads (the planner's error bound).
+        The error model of a drop's reads (the planner's error bound; with
+        ``depth_error_m``, depth rows too).
+    draft_m : float
+        The drifters' draft: no drop planned where the water is predicted
+        shallower (:func:`swarm.sensing.local.dry_mask`).
     certify : str
         ``"cvxpy"``, ``"fw"`` or ``"off"`` (``"auto"`` resolved by :func:`resolve_certify`).
     worker, post : callable
@@ -65,7 +88,7 @@ class StepPlanner:
     def __init__(
         self, agent_id: str, *, horizon: int, criterion: str, radius_m: float,
         min_separation_m: float, measurement: MeasurementModel, certify: str,
-        worker: Worker, post: Post,
+        worker: Worker, post: Post, draft_m: float = 0.05,
     ) -> None:  # fmt: skip
         if certify not in CERTIFY_CHOICES or certify == "auto":
             raise SwarmError(
@@ -75,6 +98,7 @@ class StepPlanner:
         self.horizon, self.criterion = int(horizon), str(criterion)
         self.radius_m, self.min_separation_m = float(radius_m), float(min_separation_m)
         self.measurement = measurement
+        self.draft_m = float(draft_m)
         self.certify = certify
         self._post = post
         # certificates run on one thread of their own (joined on close: a solver thread
@@ -91,8 +115,11 @@ class StepPlanner:
             cfg.agent_id, horizon=cfg.horizon, criterion=cfg.criterion,
             radius_m=reach_radius_m(cfg.speed_m_s, cfg.step_s, cfg.tau_s),
             min_separation_m=cfg.min_separation_m,
-            measurement=MeasurementModel(delta_m_s=cfg.velocity_error_m_s),
+            measurement=MeasurementModel(
+                delta_m_s=cfg.velocity_error_m_s, depth_error_m=cfg.depth_error_m
+            ),
             certify=resolve_certify(cfg.certify, cfg.time_scale), worker=worker, post=post,
+            draft_m=cfg.draft_m,
         )  # fmt: skip
 
     def _settings(self, *, certify: bool) -> PlanSettings:
@@ -103,26 +130,36 @@ class StepPlanner:
         )  # fmt: skip
 
     def solve(
-        self, sur: VelocitySurrogate, prior: tuple[NDArray[np.float64], NDArray[np.float64]],
+        self, sur: FieldSurrogate, posterior: tuple[NDArray[np.float64], NDArray[np.float64]],
         starts: NDArray[np.int64], team: list[str], *, step: int, db_step: int,
         spacing: tuple[float, float],
-    ) -> StepPlan:  # fmt: skip
-        """The team's plan of planning step ``step`` (database step ``db_step``), at once."""
+    ) -> WetPlan:  # fmt: skip
+        """The team's plan of planning step ``step`` (database step ``db_step``), at once.
+
+        ``posterior`` is (mean, covariance); the draft rule leaves out a UAV
+        with no water in reach (:func:`swarm.sensing.local.plan_wet_step`).
+        """
         settings = self._settings(certify=False)
-        plan = plan_step(sur, prior, starts, settings, step=db_step, spacing=spacing,
-                         measurement=self.measurement)  # fmt: skip
+        wet = plan_wet_step(sur, posterior, starts, settings, step=db_step, spacing=spacing,
+                            measurement=self.measurement, draft_m=self.draft_m)  # fmt: skip
+        plan = wet.plan
+        if plan is None:
+            return wet
+        members = [a for a, ok in zip(team, wet.able, strict=True) if ok]
         if plan.proven_optimal or plan.gap is not None:
-            self.certificates.append(_certificate(step, team, plan))
-        elif self.certify != "off" and plan.criterion == "a_opt" and team and team[0] == self.id:
-            self._certify_later(plan, sur, prior, starts, team, step=step, db_step=db_step,
-                                spacing=spacing)  # fmt: skip
+            self.certificates.append(_certificate(step, members, plan))
+        elif self.certify != "off" and plan.criterion == "a_opt" and members[0] == self.id:
+            info = np.linalg.inv(np.asarray(posterior[1], dtype=np.float64))
+            self._certify_later(plan, sur, (posterior[0], 0.5 * (info + info.T)),
+                                starts[wet.able], members, step=step, db_step=db_step,
+                                spacing=spacing, no_fly=wet.dry)  # fmt: skip
         else:  # another member certifies it, or no relaxation for this criterion
             why = "" if plan.criterion != "a_opt" or self.certify == "off" else (
-                f"certified by {team[0]}")  # fmt: skip
+                f"certified by {members[0]}")  # fmt: skip
             if self.certify == "off":
                 why = "certify = off"
-            self.certificates.append(_certificate(step, team, plan, error=why))
-        return plan
+            self.certificates.append(_certificate(step, members, plan, error=why))
+        return wet
 
     def _submit(self, job: Callable[[], None]) -> None:
         self._pool.submit(job)
@@ -132,9 +169,10 @@ class StepPlanner:
         self._pool.shutdown(wait=True, cancel_futures=True)
 
     def _certify_later(
-        self, plan: StepPlan, sur: VelocitySurrogate,
+        self, plan: StepPlan, sur: FieldSurrogate,
         prior: tuple[NDArray[np.float64], NDArray[np.float64]], starts: NDArray[np.int64],
         team: list[str], *, step: int, db_step: int, spacing: tuple[float, float],
+        no_fly: NDArray[np.bool_],
     ) -> None:  # fmt: skip
         if self._busy:  # one at a time: the loop never queues up work it cannot keep up with
             self.certificates.append(_certificate(
@@ -144,12 +182,14 @@ class StepPlanner:
         settings = self._settings(certify=True)
         xi, info = np.array(prior[0], copy=True), np.array(prior[1], copy=True)
         st = np.array(starts, copy=True)
+        dry = np.array(no_fly, copy=True)
         post: Callable[[str, Any], None] = self._post
 
         def job() -> None:
             try:
                 done = certify_plan(plan, sur, (xi, info), st, settings, step=db_step,
-                                    spacing=spacing, measurement=self.measurement)  # fmt: skip
+                                    spacing=spacing, measurement=self.measurement,
+                                    no_fly=dry)  # fmt: skip
                 post("certificate", _certificate(step, team, done))
             except SwarmError as exc:  # the plan stands; the certificate says it failed
                 log.warning("agent %s: step %d: no certificate: %s", self.id, step, exc)

@@ -255,10 +255,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 "(start `swarm world`, or give --epoch)"
             )
         epoch, scale, first, steps = timing
+        planning = cfg_file.planning.model_dump()
+        planning["depth_error_m"] = planning["depth_error_m"] or None  # 0: no depth sensor
         cfg = AgentConfig(
             agent_id=aid, start_cell=cfg_file.start_cell,
             data_dir=Path(cfg_file.data_dir or f"agent-{aid}"), epoch=epoch, time_scale=scale,
-            first_step=first, steps=steps, **cfg_file.planning.model_dump(),
+            first_step=first, steps=steps, **planning,
         )  # fmt: skip
         agent = Agent(
             node, cfg, WorldSensor(node), vehicle_factory=make_vehicle_factory(cfg_file),

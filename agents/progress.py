@@ -232,7 +232,9 @@ class Courier:
             src=a, seq=self._seq(), time=now, mission=self.t.mission,
             measurement_id=f"{a}-m{step}", drop_id=drop.drop_id, drifter_id=drop.drifter_id,
             agent=a, step=drop.step, cell=cell, x_m=r.x_m, y_m=r.y_m, velocity=r.velocity,
-            error_bound=r.error_bound, measured_at=now,
+            error_bound=r.error_bound, measured_at=now, depth_m=r.depth_m,
+            depth_error_m=r.depth_error_m if r.depth_m is not None else None,
+            stranded=r.stranded,
         )  # fmt: skip
         self.send("measurement", meas, meas.measurement_id, now)
         return meas

@@ -37,12 +37,16 @@ class ReadRefused(SwarmError):
 
 @dataclass(frozen=True)
 class DrifterReading:
-    """A drifter over a read window: mean position (m), velocity and its error bound (m/s)."""
+    """A drifter over a read window: mean position (m), velocity and its error bound (m/s),
+    depth and its error SD (m, None: no depth sensor), and whether it was grounded."""
 
     x_m: float
     y_m: float
     velocity: tuple[float, float]
     error_bound: tuple[float, float]
+    depth_m: float | None = None
+    depth_error_m: float | None = None
+    stranded: bool = False
 
 
 class Sensor(Protocol):
@@ -87,7 +91,10 @@ class WorldSensor:
             return None
         for _, msg in replies:
             if isinstance(msg, DrifterFix) and msg.drifter_id == drop.drifter_id:
-                return DrifterReading(msg.x_m, msg.y_m, msg.velocity, msg.error_bound)
+                return DrifterReading(
+                    msg.x_m, msg.y_m, msg.velocity, msg.error_bound, msg.depth_m,
+                    msg.depth_error_m, msg.stranded,
+                )  # fmt: skip
         refused = [e for e in errors if e.startswith("WorldError")]
         if refused:
             raise ReadRefused(f"drifter {drop.drifter_id}: {refused[0]}")
@@ -110,4 +117,6 @@ class LocalWorldSensor:
         tau = (drop.dropped_at - self.epoch) * self.scale
         self.world.drop(drop.drifter_id, drop.agent, drop.x_m, drop.y_m, tau)
         r = self.world.read(drop.drifter_id, t1_s, self.window_s)
-        return DrifterReading(r.x_m, r.y_m, r.velocity, r.error_bound)
+        return DrifterReading(
+            r.x_m, r.y_m, r.velocity, r.error_bound, r.depth_m, r.depth_error_m, r.stranded
+        )

@@ -39,6 +39,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--members", type=int, default=40)
     p.add_argument("--order", type=int, default=2)
     p.add_argument("--estimate-period", type=float, default=1.0, help="s between estimates")
+    p.add_argument(
+        "--estimator", choices=("posterior", "pce", "model"), default="posterior",
+        help="posterior: on the flood model, re-fitted around each posterior, with its "
+        "calibrated model error (default); pce: MAP on the PCE; model: that refined on the "
+        "flood model by finite differences",
+    )  # fmt: skip
+    p.add_argument(
+        "--calibration-seeds", type=int, default=6,
+        help="worlds the flood model's error is measured on at start (posterior)",
+    )  # fmt: skip
     p.add_argument("--duration", type=float, default=0.0, help="exit after this many s (0: run)")
     p.add_argument(
         "--dashboard", default="127.0.0.1:8080", metavar="HOST:PORT",
@@ -198,7 +208,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 node,
                 store,
                 db_path,
-                GroundConfig(estimate_period_s=args.estimate_period),
+                GroundConfig(
+                    estimate_period_s=args.estimate_period,
+                    estimator=args.estimator,
+                    calibration_seeds=args.calibration_seeds,
+                ),
                 scenario=load_scenario(args.scenario),
             )
             ground.start()

@@ -14,11 +14,16 @@ in the process, the in-memory bus in unit tests) and any
    is acknowledged on ``ground/ack/<agent>``. A re-sent message (the agent
    did not see the ack) is a duplicate: acknowledged again, counted once.
 3. :meth:`~GroundStation.tick` re-estimates when new measurements arrived
-   and at least ``estimate_period_s`` has passed since the last estimate:
-   the MAP estimate on the PCE (:func:`swarm.sensing.inverse.map_estimate`),
-   refined on the flood model itself when the station has the scenario
-   (:func:`swarm.sensing.inverse.refine_on_model`), the set-membership
-   bounds, and the flood predicted at the estimate: depth, velocity and
+   and at least ``estimate_period_s`` has passed since the last estimate.
+   With the scenario (``estimator="posterior"``, the default): the posterior
+   on the flood model itself, re-fitted locally around it, with the model's
+   calibrated error (:class:`~ground_station.estimator.PosteriorEstimator`);
+   it publishes the mean, covariance, 90 % credible intervals, the
+   set-membership bounds and the local surrogate the agents plan on. Without
+   it (or ``estimator="pce"``): the MAP estimate on the PCE
+   (:func:`swarm.sensing.inverse.map_estimate`; ``"model"`` refines it on the
+   flood model by finite differences, the previous round's estimator). Either
+   way the flood predicted at the estimate goes with it: depth, velocity and
    flooded mask from the latest measured step to the database's last (older
    steps are of no use to a planner, and they would double the payload).
    The estimate is stored, then published with a new version.
@@ -39,6 +44,7 @@ from typing import Any
 
 import numpy as np
 
+from ground_station.estimator import PosteriorEstimator
 from ground_station.store import MissionStore
 from swarm.bus.keys import ack_key, agents_selector, database_key, estimate_key
 from swarm.bus.node import SequenceCounter, Subscription, Transport, database_chunks, serve_database
@@ -55,6 +61,7 @@ from swarm.sensing.inverse import (
     refine_on_model,
 )
 from swarm.sensing.model import VelocitySurrogate
+from swarm.sensing.posterior import Reads
 
 __all__ = ["GroundConfig", "GroundStation"]
 
@@ -77,8 +84,16 @@ class GroundConfig:
     database_version : int
         Version announced with the database (>= 1).
     refine_on_model : bool
-        Refine each estimate on the flood model itself when the station has
-        the scenario (:func:`swarm.sensing.inverse.refine_on_model`).
+        With ``estimator="model"``: refine each PCE estimate on the flood
+        model (:func:`swarm.sensing.inverse.refine_on_model`).
+    estimator : {"posterior", "pce", "model"}
+        The estimator when the station has the scenario (module docstring).
+    local_steps : int
+        Steps of the local surrogate published with each estimate.
+    calibration_seeds : int
+        Worlds the model error is calibrated on at start.
+    draft_m : float
+        The drifters' draft, m (the calibration's water).
     """
 
     estimate_period_s: float = 1.0
@@ -86,9 +101,17 @@ class GroundConfig:
     refine_on_model: bool = True
     flood_threshold_m: float = 0.05
     database_version: int = 1
+    estimator: str = "posterior"
+    local_steps: int = 6
+    calibration_seeds: int = 6
+    draft_m: float = 0.05
 
     def check(self) -> None:
         """InputError naming the first bad setting."""
+        if self.estimator not in ("posterior", "pce", "model"):
+            raise InputError(f"estimator must be posterior, pce or model, got {self.estimator!r}")
+        if self.local_steps < 1 or self.calibration_seeds < 1:
+            raise InputError("local_steps and calibration_seeds must be >= 1")
         if not self.estimate_period_s >= 0:
             raise InputError(f"estimate_period_s must be >= 0, got {self.estimate_period_s}")
         if not self.model_error_scale >= 0:
@@ -123,7 +146,8 @@ class GroundStation:
         self.sur = VelocitySurrogate(self.db)
         self._seq = SequenceCounter()
         self._lock = threading.Lock()
-        #: measurement id: (step, cell, velocity, error bound, (row, col) position)
+        #: measurement id: (step, cell, velocity, error bound, (row, col) position, (x, y) m,
+        #: depth, depth error, stranded)
         self._obs: dict[str, tuple[Any, ...]] = {}
         self._dirty = False
         self._last_estimate = -np.inf
@@ -138,6 +162,12 @@ class GroundStation:
         #: called with each drop and measurement received, once stored (re-sent copies too)
         self.event_listeners: list[Callable[[DropEvent | Measurement], None]] = []
         self._depth_pce = self.db.pce("depth") if "depth" in self.db.coef else None
+        self.posterior: PosteriorEstimator | None = None
+        if scenario is not None and self.cfg.estimator == "posterior":
+            self.posterior = PosteriorEstimator(
+                scenario, self.db, calibration_seeds=self.cfg.calibration_seeds,
+                draft_m=self.cfg.draft_m, local_steps=self.cfg.local_steps,
+            )  # fmt: skip
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> None:
@@ -202,7 +232,10 @@ class GroundStation:
         elif inside != pos:
             return False  # the drifter floated off the map: the model says nothing there
         # else the estimator reads the model where the drifter was (bilinear), not at the centre
-        self._obs[msg.measurement_id] = (msg.step, msg.cell, msg.velocity, msg.error_bound, pos)
+        self._obs[msg.measurement_id] = (
+            msg.step, msg.cell, msg.velocity, msg.error_bound, pos, (msg.x_m, msg.y_m),
+            msg.depth_m, msg.depth_error_m, msg.stranded,
+        )  # fmt: skip
         return True
 
     def _on_message(self, key: str, msg: Message) -> None:
@@ -260,10 +293,24 @@ class GroundStation:
         self.publish_estimate()
         return True
 
-    def observations(self) -> Observations:
-        """Every measurement the estimator uses."""
+    def reads(self) -> Reads:
+        """Every measurement, as the posterior reads them (a stranded drifter: its depth only)."""
         with self._lock:
             items = list(self._obs.values())
+        times = self.db.times_s
+        vel = [(np.nan, np.nan) if i[8] else i[2] for i in items]
+        return Reads.build(
+            [i[0] for i in items], np.array([i[4] for i in items]).reshape(-1, 2),
+            np.array([i[5] for i in items]).reshape(-1, 2), [times[i[0]] for i in items],
+            np.array(vel).reshape(-1, 2), [float(np.mean(i[3])) for i in items],
+            [np.nan if i[6] is None else i[6] for i in items],
+            [1.0 if i[7] is None else i[7] for i in items],
+        )  # fmt: skip
+
+    def observations(self) -> Observations:
+        """Every velocity measurement the PCE estimator uses (stranded drifters' left out)."""
+        with self._lock:
+            items = [i for i in self._obs.values() if not i[8]]
         if not items:
             return Observations.build([], [], [], 1.0)
         return Observations.build(
@@ -277,22 +324,56 @@ class GroundStation:
     def compute_estimate(self) -> dict[str, Any]:
         """Fields of the next :class:`FloodEstimate` (without the header)."""
         obs = self.observations()
+        reads = self.reads()
+        # the flood from the latest measured step on: what the agents still plan over
+        first = int(reads.steps.max()) if reads.m > 0 else 0
+        if self.posterior is not None:
+            self.posterior.update(reads)
+            fields = self.posterior.fields(first)
+            bounds = fields.pop("bounds")
+            if bounds is None:
+                lower, upper = -4.0 * np.ones(self.sur.k), 4.0 * np.ones(self.sur.k)
+            else:
+                lower, upper = bounds.lower, bounds.upper
+            fields.update(lower=lower, upper=upper)
+            crit = self._criterion(obs, fields["xi"])
+        else:
+            fields, crit = self._pce_estimate(obs, first)
+        mean = np.array([p.mean for p in self.db.priors])
+        std = np.array([p.std for p in self.db.priors])
+        cov = fields["cov"]
+        return {
+            "database_sha256": self.db_sha,
+            "param_names": tuple(p.name for p in self.db.priors),
+            **fields,
+            "first_step": first,
+            "flooded": fields["depth"] > self.cfg.flood_threshold_m,
+            "n_measurements": reads.m,
+            "physical_mean": mean + std * fields["xi"],
+            "physical_std": std * np.sqrt(np.clip(np.diag(cov), 0.0, None)),
+            "_criterion": crit,
+        }
+
+    def _criterion(self, obs: Observations, xi: Any) -> float | None:
+        """The PCE paper's eq. 9 on the velocity rows so far (reported as that, labelled)."""
+        if obs.m == 0:
+            return None
+        a, _, _ = linearised(self.sur, obs, xi, model_error_scale=0.0)
+        value = criterion("paper", a, delta=obs.bound.reshape(-1))
+        return float(value) if np.isfinite(value) else None
+
+    def _pce_estimate(self, obs: Observations, first: int) -> tuple[dict[str, Any], float | None]:
+        """The previous round's estimator: MAP on the PCE (refined on the model with "model")."""
         prev = self.estimate.xi if self.estimate is not None else None
         est = map_estimate(self.sur, obs, model_error_scale=self.cfg.model_error_scale, xi0=prev)
-        if self.cfg.refine_on_model and self.scenario is not None and obs.m > 0:
+        refine = self.cfg.estimator == "model" and self.cfg.refine_on_model
+        if refine and self.scenario is not None and obs.m > 0:
             starts = [est.xi, np.zeros(self.sur.k)] + ([prev] if prev is not None else [])
             est = refine_on_model(flood_model_at(self.scenario, obs), obs, starts)
         bounds = membership_bounds(
             self.sur, obs, est.xi, model_error_scale=self.cfg.model_error_scale
         )
-        crit: float | None = None
-        if obs.m > 0:
-            a, _, _ = linearised(self.sur, obs, est.xi, model_error_scale=0.0)
-            value = criterion("paper", a, delta=obs.bound.reshape(-1))
-            crit = float(value) if np.isfinite(value) else None
         t, ny, nx = self.sur.shape
-        # the flood from the latest measured step on: what the agents still plan over
-        first = int(obs.steps.max()) if obs.m > 0 else 0
         cells = np.indices((ny, nx)).reshape(2, -1).T
         vel = np.empty((t - first, ny, nx, 2), dtype=np.float32)
         for s in range(first, t):
@@ -302,24 +383,11 @@ class GroundStation:
             depth = np.maximum(self._depth_pce.evaluate(est.xi)[first:], 0.0).astype(np.float32)
         else:
             depth = np.zeros((t - first, ny, nx), dtype=np.float32)
-        mean = np.array([p.mean for p in self.db.priors])
-        std = np.array([p.std for p in self.db.priors])
-        return {
-            "database_sha256": self.db_sha,
-            "param_names": tuple(p.name for p in self.db.priors),
-            "xi": est.xi,
-            "cov": 0.5 * (est.cov + est.cov.T),
-            "lower": bounds.lower,
-            "upper": bounds.upper,
-            "first_step": first,
-            "depth": depth,
-            "velocity": vel,
-            "flooded": depth > self.cfg.flood_threshold_m,
-            "n_measurements": obs.m,
-            "physical_mean": mean + std * est.xi,
-            "physical_std": std * np.sqrt(np.clip(np.diag(est.cov), 0.0, None)),
-            "_criterion": crit,
-        }
+        fields = {
+            "xi": est.xi, "cov": 0.5 * (est.cov + est.cov.T), "lower": bounds.lower,
+            "upper": bounds.upper, "depth": depth, "velocity": vel,
+        }  # fmt: skip
+        return fields, self._criterion(obs, est.xi)
 
     def publish_estimate(self) -> FloodEstimate:
         """Estimate now, store it, publish it (a new version)."""

@@ -93,7 +93,10 @@ def add_sensing_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--depth-error", type=float, default=0.02, help="depth read SD, m")
     p.add_argument("--draft", type=float, default=0.05, help="drifter draft, m")
     p.add_argument(
-        "--sensing-start", type=float, default=1350.0, help="flood time of the first drop, s"
+        "--sensing-start",
+        type=float,
+        default=None,
+        help="flood time of the first drop, s (default: the scenario's sensing_start_s)",
     )
     p.add_argument(
         "--calibration-seeds", type=int, default=6, help="worlds the model error is measured on"

@@ -116,7 +116,7 @@ class SensingConfig:
     measure: str = "velocity+depth"
     depth_error_m: float = 0.02
     draft_m: float = 0.05
-    sensing_start_s: float = 1350.0
+    sensing_start_s: float | None = None
     calibration_seeds: int = 6
     extra: dict[str, Any] = field(default_factory=dict)
 

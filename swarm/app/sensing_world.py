@@ -11,7 +11,8 @@ setting, the model itself). For every planning step:
    current posterior, A-optimal, with velocity and depth rows; the baselines
    as in the cell experiment). No method drops where the posterior predicts
    water shallower than the drifter's draft with 90 % confidence
-   (:func:`dry_mask`); a UAV with no such cell in reach repositions without
+   (:func:`swarm.sensing.local.plan_wet_step`, the agents' planning step); a UAV with no
+   such cell in reach repositions without
    dropping;
 2. the drifter goes in the world ``step_s - tau_s`` into the step and is
    read at the step's end: velocity from two GPS fixes 10 s apart, depth from
@@ -30,7 +31,6 @@ rows so far (labelled as that), strandings and drops below the draft.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from itertools import pairwise
 from typing import Any
 
 import numpy as np
@@ -40,25 +40,26 @@ from swarm.errors import InfeasibleError, InputError
 from swarm.pce.database import CoefficientDatabase
 from swarm.pce.grid import GridInfo
 from swarm.sensing.design import criterion as design_criterion
+from swarm.sensing.local import LocalSurrogate, plan_wet_step, towards_water
+from swarm.sensing.local import dry_mask as local_dry_mask
 from swarm.sensing.measurement import MeasurementModel
-from swarm.sensing.model import VelocitySurrogate
 from swarm.sensing.posterior import (
     FieldsFn,
     ModelError,
     Posterior,
     Reads,
+    fields_function,
     prior_posterior,
     update_posterior,
 )
 from swarm.sensing.reachable import reachable_cells
-from swarm.sensing.step import PlanSettings, plan_step
+from swarm.sensing.step import PlanSettings
+from swarm.world.calibrate import calibrate_model_error
 
 __all__ = [
     "WORLD_TRUTHS",
     "WorldProblem",
-    "calibrate_model_error",
-    "dry_mask",
-    "fields_function",
+    "build_world_problem",
     "run_world_seed",
 ]
 
@@ -70,29 +71,6 @@ _Z90 = 1.2815515655446004
 
 #: The GPS read window of a drifter's velocity, s.
 READ_WINDOW_S = 10.0
-
-
-def fields_function(scenario: Any, *, workers: int = 1) -> FieldsFn:
-    """``fields(points)``: the scenario's flood model (vx, vy, depth) at normalised points."""
-    from swarm.pce.build import run_member
-
-    mean = np.array([p.mean for p in scenario.priors])
-    std = np.array([p.std for p in scenario.priors])
-
-    def one(x: NDArray[np.float64]) -> NDArray[np.float64]:
-        r = run_member(scenario, mean + std * x)
-        return np.stack([r["vx"], r["vy"], r["depth"]], axis=-1)
-
-    def fields(points: NDArray[np.float64]) -> NDArray[np.float64]:
-        pts = list(np.atleast_2d(points))
-        if workers <= 1 or len(pts) == 1:
-            return np.stack([one(p) for p in pts])
-        from concurrent.futures import ThreadPoolExecutor
-
-        with ThreadPoolExecutor(max_workers=workers) as ex:  # the model releases the GIL
-            return np.stack(list(ex.map(one, pts)))
-
-    return fields
 
 
 @dataclass
@@ -144,145 +122,6 @@ def _world(pb: WorldProblem, xi: NDArray[np.float64], seed: int) -> Any:
     )  # fmt: skip
 
 
-def calibrate_model_error(
-    pb: WorldProblem, seeds: list[int], *, points: int = 400
-) -> tuple[ModelError, dict[str, Any]]:
-    """The flood model's error against the world, measured on draws the mission never sees.
-
-    For each seed: parameters from the prior, the world at them and the flood
-    model at them; at ``points`` random wet points (true depth at least the
-    draft) of every sensing step, the truth read at the point against the
-    model read bilinearly there. Fitted: the floor and relative part of each
-    observable's error SD (least squares on squared errors binned by the
-    model's value), and the correlation length and time from the
-    residuals' empirical correlation (pairs within and across steps).
-    """
-    rng = np.random.default_rng([len(seeds), 4242])
-    rows: list[tuple[int, float, float, float, float, float]] = []  # kind, x, y, t, model, err
-    for seed in seeds:
-        xi = np.clip(np.random.default_rng([seed, 7]).standard_normal(pb.k), -2.5, 2.5)
-        world = _world(pb, xi, seed)
-        model = pb.fields(xi[None])[0]  # (T, ny, nx, 3)
-        for s in range(pb.steps):
-            t = pb.first + s
-            mission_s = (s + 1) * pb.step_s
-            xs = rng.uniform(0, pb.grid.extent_m[0], points * 4)
-            ys = rng.uniform(0, pb.grid.extent_m[1], points * 4)
-            kept = 0
-            for x, y in zip(xs, ys, strict=True):
-                h = world.depth_at(mission_s, x, y)
-                if h < pb.draft_m:
-                    continue
-                vx, vy = world.velocity(mission_s, x, y)
-                fr, fc = pb.grid.fractional_cell(x, y)
-                m = _bilinear(model[t], fr, fc)
-                for q, v in enumerate((vx, vy, h)):
-                    rows.append((q, x, y, world.flood_time(mission_s), m[q], v - m[q]))
-                kept += 1
-                if kept >= points:
-                    break
-    if not rows:
-        raise InputError("model-error calibration: the world never has water above the draft")
-    arr = np.array(rows)
-    fit: dict[str, Any] = {"seeds": seeds, "points": int(arr.shape[0] // 3)}
-    floors, rels = [], []
-    for kinds in ((0, 1), (2,)):
-        sel = np.isin(arr[:, 0], kinds)
-        val, err = np.abs(arr[sel, 4]), arr[sel, 5]
-        floor2, rel2 = _floor_rel(val, err)
-        floors.append(np.sqrt(floor2))
-        rels.append(np.sqrt(rel2))
-    length, tcorr = _correlation(arr, floors, rels)
-    me = ModelError(
-        velocity_floor_m_s=float(floors[0]), velocity_rel=float(rels[0]),
-        depth_floor_m=float(floors[1]), depth_rel=float(rels[1]),
-        corr_length_m=length, corr_time_s=tcorr,
-    )  # fmt: skip
-    fit.update(
-        velocity_rms_m_s=float(np.sqrt(np.mean(arr[arr[:, 0] < 2, 5] ** 2))),
-        depth_rms_m=float(np.sqrt(np.mean(arr[arr[:, 0] == 2, 5] ** 2))),
-    )
-    return me, fit
-
-
-def _bilinear(field: NDArray[np.float64], fr: float, fc: float) -> NDArray[np.float64]:
-    """(3,) a (ny, nx, 3) field read bilinearly at a fractional (row, col), clamped."""
-    from swarm.sensing.inverse import bilinear_stencil
-
-    ny, nx = field.shape[:2]
-    corners, w = bilinear_stencil(np.array([[fr, fc]]), ny, nx)
-    return np.asarray((w[0][:, None] * field[corners[0, :, 0], corners[0, :, 1]]).sum(axis=0))
-
-
-def _floor_rel(val: NDArray[np.float64], err: NDArray[np.float64]) -> tuple[float, float]:
-    """(floor^2, rel^2) of ``E[err^2] = floor^2 + rel^2 val^2``, fitted on value bins."""
-    edges = np.unique(np.quantile(val, np.linspace(0, 1, 11)))
-    xs, ys = [], []
-    for lo, hi in pairwise(edges):
-        sel = (val >= lo) & (val <= hi)
-        if sel.sum() >= 5:
-            xs.append(float(np.mean(val[sel] ** 2)))
-            ys.append(float(np.mean(err[sel] ** 2)))
-    if len(xs) < 2:
-        return float(np.mean(err**2)), 0.0
-    a = np.column_stack([np.ones(len(xs)), xs])
-    from scipy.optimize import nnls
-
-    coef, _ = nnls(a, np.array(ys))
-    return float(coef[0]), float(coef[1])
-
-
-def _correlation(
-    arr: NDArray[np.float64], floors: list[float], rels: list[float]
-) -> tuple[float, float]:
-    """Correlation length (m) and time (s) of the standardised model errors."""
-    sd = np.where(
-        arr[:, 0] == 2,
-        np.hypot(floors[1], rels[1] * np.abs(arr[:, 4])),
-        np.hypot(floors[0], rels[0] * np.abs(arr[:, 4])),
-    )
-    z = arr[:, 5] / np.maximum(sd, 1e-12)
-    rng = np.random.default_rng(5)
-    n = len(z)
-    i = rng.integers(n, size=200_000)
-    j = rng.integers(n, size=200_000)
-    same = (arr[i, 0] == arr[j, 0]) & (i != j)
-    i, j = i[same], j[same]
-    d = np.hypot(arr[i, 1] - arr[j, 1], arr[i, 2] - arr[j, 2])
-    dt = np.abs(arr[i, 3] - arr[j, 3])
-    prod = z[i] * z[j]
-    # correlation at small time lags as a function of distance, then at small distances over time
-    length = _fit_scale(d[dt < 1.0], prod[dt < 1.0], gaussian=True, default=300.0)
-    tcorr = _fit_scale(dt[d < 0.3 * length], prod[d < 0.3 * length], gaussian=False, default=900.0)
-    return length, tcorr
-
-
-def _fit_scale(
-    lag: NDArray[np.float64], prod: NDArray[np.float64], *, gaussian: bool, default: float
-) -> float:
-    """Scale of exp(-lag^2 / 2 L^2) (``gaussian``) or exp(-lag / L) fitted to binned products."""
-    if lag.size < 100 or not (lag > 0).any():
-        return default
-    edges = np.quantile(lag, np.linspace(0, 1, 16))
-    best, best_l = np.inf, default
-    centres, corr = [], []
-    for lo, hi in pairwise(edges):
-        sel = (lag >= lo) & (lag < hi)
-        if sel.sum() >= 20:
-            centres.append(float(lag[sel].mean()))
-            corr.append(float(prod[sel].mean()))
-    if not centres:
-        return default
-    c0 = max(corr[0], 1e-3)
-    lc, cc = np.array(centres), np.array(corr) / c0
-    for scale in np.geomspace(max(lc.max() * 1e-3, 1e-3), lc.max() * 20.0, 400):
-        model = np.exp(-0.5 * (lc / scale) ** 2) if gaussian else np.exp(-lc / scale)
-        e = float(((cc - model) ** 2).sum())
-        if e < best:
-            best, best_l = e, float(scale)
-    return best_l
-
-
 def _lanes(
     prone: NDArray[np.bool_], j: int, radius: float, spacing: tuple[float, float]
 ) -> list[NDArray[np.float64]]:
@@ -326,27 +165,6 @@ def _advance(
 
 
 # ---------------------------------------------------------------------------------- runs
-def dry_mask(
-    post: Posterior, steps: range, draft_m: float, model_error: ModelError
-) -> NDArray[np.bool_]:
-    """(ny, nx) cells where the predicted depth is below the draft at 90 % confidence.
-
-    At any of ``steps`` (database steps): ``h - 1.28 sd < draft`` with ``h``
-    the local fit's depth at the posterior mean and ``sd`` its predictive
-    standard deviation (posterior, fit residual and model error).
-    """
-    f = post.fit
-    dry = np.zeros(f.values.shape[1:3], dtype=bool)
-    for t in steps:
-        j = f.jac[t, :, :, 2, :]  # (ny, nx, k)
-        h = f.values[t, :, :, 2] + j @ (post.mean - f.centre)
-        var = np.einsum("yxi,ij,yxj->yx", j, post.cov, j) + f.residual_sd[t, :, :, 2] ** 2
-        kind = np.full(h.size, 2)
-        var = var + model_error.sd(kind, h.ravel()).reshape(h.shape) ** 2
-        dry |= h - _Z90 * np.sqrt(var) < draft_m
-    return dry
-
-
 class _WorldRun:
     """One method on one seed, in the world."""
 
@@ -362,6 +180,7 @@ class _WorldRun:
         self.below_draft = 0
         self.off_map = 0
         self.skipped = 0
+        self._moves = np.zeros((pb.agents, 2), dtype=np.int64)
 
     # -- choices ---------------------------------------------------------------------
     def _measurement(self) -> MeasurementModel:
@@ -369,50 +188,32 @@ class _WorldRun:
         depth = pb.depth_error_m if pb.uses_depth else None
         return MeasurementModel(delta_m_s=pb.delta_m_s, model_error_scale=1.0, depth_error_m=depth)
 
-    def _info(self) -> NDArray[np.float64]:
-        """The posterior's information matrix (the planner's prior)."""
-        return np.asarray(np.linalg.inv(self.post.cov), dtype=np.float64)
-
-    def _surrogate(self) -> VelocitySurrogate:
-        return VelocitySurrogate(self.post.fit.database(self.pb.db, self.pb.model_error))
+    def _surrogate(self, t: int) -> LocalSurrogate:
+        """The posterior's local surrogate from database step ``t`` (what the agents get)."""
+        return self.post.fit.surrogate(
+            self.post.mean, self.pb.model_error, first=t, steps=self.pb.horizon + 1
+        )
 
     def choose(self, pos: NDArray[np.int64], t: int) -> list[NDArray[np.int64] | None]:
         """Each UAV's drop cell, or None: no predicted-wet cell in reach (it repositions)."""
         pb = self.pb
-        h = min(pb.horizon, pb.db.times_s.size - t)
-        dry = dry_mask(self.post, range(t, t + 1), pb.draft_m, pb.model_error)
-        able = [u for u in range(pb.agents) if self._reach(pos[u], dry) is not None]
+        sur = self._surrogate(t)
+        dry = local_dry_mask(sur, self.post.mean, self.post.cov, range(t, t + 1), pb.draft_m)
         out: list[NDArray[np.int64] | None] = [None] * pb.agents
-        if not able:
-            return out
         if self.method in ("planned", "paper"):
-            sur = self._surrogate()
             crit = pb.criterion if self.method == "planned" else "paper"
-            no_fly = dry_mask(self.post, range(t, t + h), pb.draft_m, pb.model_error)
             settings = PlanSettings(
-                horizon=h, criterion=crit, radius_m=pb.radius_m,
+                horizon=pb.horizon, criterion=crit, radius_m=pb.radius_m,
                 min_separation_m=pb.min_separation_m, certify=False,
             )  # fmt: skip
-            past = self._past_rows() if crit == "paper" else None
-            try:
-                plan = plan_step(
-                    sur, (self.post.mean, self._info()), pos[able], settings,
-                    step=t, spacing=pb.grid.spacing, measurement=self._measurement(),
-                    no_fly=no_fly, past_rows=past,
-                )  # fmt: skip
-            except InfeasibleError:  # wet later in the horizon is too strict: this step only
-                settings = PlanSettings(
-                    horizon=1, criterion=crit, radius_m=pb.radius_m,
-                    min_separation_m=pb.min_separation_m, certify=False,
-                )  # fmt: skip
-                plan = plan_step(
-                    sur, (self.post.mean, self._info()), pos[able], settings,
-                    step=t, spacing=pb.grid.spacing, measurement=self._measurement(),
-                    no_fly=dry, past_rows=past,
-                )  # fmt: skip
-            for i, u in enumerate(able):
-                out[u] = plan.first[i]
-            return out
+            wet = plan_wet_step(
+                sur, (self.post.mean, self.post.cov), pos, settings, step=t,
+                spacing=pb.grid.spacing, measurement=self._measurement(), draft_m=pb.draft_m,
+                past_rows=self._past_rows() if crit == "paper" else None,
+            )  # fmt: skip
+            self._moves = wet.moves
+            return [wet.moves[u] if wet.able[u] else None for u in range(pb.agents)]
+        able = [u for u in range(pb.agents) if self._reach(pos[u], dry) is not None]
         taken: list[NDArray[np.int64]] = []
         for u in able:
             cand = self._reach(pos[u], dry)
@@ -451,7 +252,7 @@ class _WorldRun:
 
     def _variance(self, cells: NDArray[np.int64], t: int) -> NDArray[np.float64]:
         """Predicted variance of a drop's whitened reads under the posterior."""
-        rows = self._measurement().rows(self._surrogate(), self.post.mean, t, cells)
+        rows = self._measurement().rows(self._surrogate(t), self.post.mean, t, cells)
         return np.asarray(np.einsum("nri,ij,nrj->n", rows, self.post.cov, rows))
 
     def _lawn(self, u: int, cell: NDArray[np.int64], cand: NDArray[np.int64]) -> NDArray[np.int64]:
@@ -470,21 +271,15 @@ class _WorldRun:
         xy = pb.grid.centres_m(cand)
         return cand[int(np.argmin(((xy - target) ** 2).sum(axis=1)))]
 
-    def _reposition(self, cell: NDArray[np.int64], t: int) -> NDArray[np.int64]:
-        """One reach towards the nearest cell predicted wet (no drop)."""
+    def _reposition(self, cell: NDArray[np.int64], t: int, u: int) -> NDArray[np.int64]:
+        """One reach towards the nearest cell predicted wet (no drop): the planning step's
+        move for the planned methods, the same rule for the others."""
+        if self.method in ("planned", "paper"):
+            return np.asarray(self._moves[u], dtype=np.int64)
         pb = self.pb
-        dry = dry_mask(self.post, range(t, t + 1), pb.draft_m, pb.model_error)
-        wet = np.argwhere(~dry)
-        if len(wet) == 0:
-            return cell
-        hx, hy = pb.grid.spacing
-        d = np.hypot((wet[:, 0] - cell[0]) * hy, (wet[:, 1] - cell[1]) * hx)
-        goal = wet[int(np.argmin(d))]
-        reach = reachable_cells(
-            (int(cell[0]), int(cell[1])), pb.radius_m, pb.grid.spacing, pb.grid.shape
-        )
-        dd = np.hypot((reach[:, 0] - goal[0]) * hy, (reach[:, 1] - goal[1]) * hx)
-        return np.asarray(reach[int(np.argmin(dd))])
+        sur = self._surrogate(t)
+        dry = local_dry_mask(sur, self.post.mean, self.post.cov, range(t, t + 1), pb.draft_m)
+        return towards_water(cell, pb.radius_m, pb.grid.spacing, dry)
 
     def _past_rows(self) -> NDArray[np.float64]:
         if not self.reads:
@@ -518,7 +313,7 @@ class _WorldRun:
         row: list[list[int] | None] = []
         for u, cell in enumerate(picks):
             if cell is None:
-                new_pos[u] = self._reposition(pos[u], t)
+                new_pos[u] = self._reposition(pos[u], t, u)
                 self.skipped += 1
                 row.append(None)
                 continue
@@ -586,17 +381,22 @@ def run_world_seed(pb: WorldProblem, seed: int) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------------------- setup
-def mission_scenario(scenario: Any, start_s: float, steps: int, horizon: int) -> tuple[Any, int]:
+def mission_scenario(
+    scenario: Any, start_s: float | None, steps: int, horizon: int
+) -> tuple[Any, int]:
     """(the scenario run long enough for the mission, database step of planning step 0).
 
     Planning step 0 covers flood time ``(start_s, start_s + dT]``: its reads
     are at the output time ``start_s + dT``, database step ``start_s / dT``.
     The scenario's duration is extended (never shortened) to hold every step
-    of the mission and of the last horizon.
+    of the mission and of the last horizon. ``start_s`` None: the scenario's
+    ``sensing_start_s``.
     """
     import dataclasses
 
     dt = float(scenario.output_dt_s)
+    if start_s is None:
+        start_s = float(scenario.sensing_start_s)
     if not (np.isfinite(start_s) and start_s >= 0):
         raise InputError(f"--sensing-start must be >= 0 s, got {start_s}")
     first = round(start_s / dt)
@@ -640,7 +440,10 @@ def build_world_problem(
         model_error=ModelError(), prior=prior, fields=fields, methods=cfg.method_list,
     )  # fmt: skip
     seeds = [100_000 + i for i in range(cfg.calibration_seeds)]
-    me, info = calibrate_model_error(pb, seeds)
+    me, info = calibrate_model_error(
+        scenario, fields, first=first, steps=cfg.steps, seeds=seeds, truth=spec,
+        draft_m=cfg.draft_m,
+    )  # fmt: skip
     pb.model_error = me
     info["model_error"] = {
         "velocity_floor_m_s": me.velocity_floor_m_s, "velocity_rel": me.velocity_rel,
@@ -726,7 +529,7 @@ def run_world_experiment(
     return {
         "scenario": cfg.scenario, "truth": cfg.truth, "criterion": cfg.criterion,
         "measure": cfg.measure, "agents": cfg.agents, "horizon": cfg.horizon, "seeds": cfg.seeds,
-        "steps": cfg.steps, "first_step": first, "sensing_start_s": cfg.sensing_start_s,
+        "steps": cfg.steps, "first_step": first, "sensing_start_s": first * float(scenario.output_dt_s),
         "delta_m_s": cfg.delta_m_s, "depth_error_m": cfg.depth_error_m, "draft_m": cfg.draft_m,
         "min_separation_m": cfg.min_separation_m, "estimator": "posterior",
         "reach_radius_m": pb.radius_m, "starts": pb.starts.tolist(), "calibration": calib,

@@ -63,6 +63,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gps-error", type=float, default=0.25, help="drifter GPS error bound, m")
     p.add_argument("--read-window", type=float, default=10.0, help="drifter read window, s")
     p.add_argument(
+        "--truth", choices=("model-error", "same-model"), default="model-error",
+        help="model-error: the hidden flood is not the ground's model (finer grid, correlated "
+        "rain; docs/world.md); same-model: the model itself",
+    )  # fmt: skip
+    p.add_argument("--draft", type=float, default=0.05, help="depth a drifter needs to float, m")
+    p.add_argument("--depth-error", type=float, default=0.02, help="drifter depth sensor SD, m")
+    p.add_argument(
+        "--no-depth", dest="depth_sensor", action="store_false",
+        help="drifters carry no depth sensor (velocity only, the PCE paper)",
+    )  # fmt: skip
+    p.add_argument(
         "--no-keep-up", dest="keep_up", action="store_false",
         help="never slow the mission down when agents fall behind the clock",
     )  # fmt: skip
@@ -108,7 +119,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from swarm.bus.node import BusNode, SequenceCounter
     from swarm.messages import AgentState, DrifterFix, DropEvent, Message, MissionClock
     from swarm.world.clock import MissionTimeline
-    from swarm.world.model import World, WorldError, hidden_parameters
+    from swarm.world.model import WorldError, hidden_parameters
 
     _check_args(args)
     out = Path(args.out)
@@ -116,8 +127,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     sc = _load_scenario(args)
     xi = hidden_parameters(args.truth_seed, len(sc.priors))
     t0 = time.time()
-    world = World(args.scenario, xi, first_step=args.first_step, gps_error_m=args.gps_error,
-                  seed=args.truth_seed)  # fmt: skip
+    world = _make_world(args, sc, xi)
+    depth_sensor = bool(args.depth_sensor)
     epoch = args.epoch if args.epoch is not None else time.time() + args.start_in
     clock = MissionTimeline(epoch, float(args.time_scale), world.step_s, args.steps,
                             keep_up=args.keep_up)  # fmt: skip
@@ -190,6 +201,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             src=args.id, seq=seq(), time=time.time(), mission=args.mission,
             drifter_id=r.drifter_id, t0_s=r.t0_s, t1_s=r.t1_s, x_m=r.x_m, y_m=r.y_m,
             velocity=r.velocity, error_bound=r.error_bound,
+            depth_m=r.depth_m if depth_sensor else None,
+            depth_error_m=r.depth_error_m if depth_sensor else None, stranded=r.stranded,
         )  # fmt: skip
 
     stop = threading.Event()
@@ -219,11 +232,26 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     return _finish(args, out, sc, xi, world, clock, served, bus, t0)
 
 
+def _make_world(args: argparse.Namespace, sc: Any, xi: Any) -> Any:
+    """The hidden truth of ``--truth``, with the drifters' draft and depth sensor."""
+    from swarm.world.model import World
+    from swarm.world.truth import TruthSpec
+
+    return World(
+        sc, xi, truth=TruthSpec(kind=args.truth), first_step=args.first_step,
+        gps_error_m=args.gps_error, seed=args.truth_seed, draft_m=args.draft,
+        depth_error_m=args.depth_error,
+    )  # fmt: skip
+
+
 def _check_args(args: argparse.Namespace) -> None:
     if not args.time_scale > 0 or args.steps < 1 or args.first_step < 0:
         raise InputError("--time-scale must be > 0, --steps >= 1 and --first-step >= 0")
     if not args.read_window > 0:
         raise InputError(f"--read-window {args.read_window}: must be > 0")
+    if not (args.draft >= 0 and args.depth_error > 0):
+        raise InputError(f"--draft must be >= 0 m and --depth-error > 0 m, got {args.draft}, "
+                         f"{args.depth_error}")  # fmt: skip
 
 
 def _load_scenario(args: argparse.Namespace) -> Any:
@@ -272,6 +300,7 @@ def _finish(
 
     # the true depth at the database's steps, for the report's coverage figure (never on the bus)
     np.savez_compressed(out / "truth.npz", depth=world.depth[1:], dx=world.dx, dy=world.dy)
+    summary["truth"] = args.truth
     if not args.json:
         print(
             f"world {args.id}: {len(world.drifters)} drifters, {served['reads']} reads", flush=True

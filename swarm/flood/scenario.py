@@ -8,6 +8,7 @@ the SRTM Big Tujunga DEM, 30 m). A user scenario is a file with the same keys::
     name = "canyon"
     duration_s = 1800          # simulated time, s
     output_dt_s = 90           # output / planning step dT, s
+    sensing_start_s = 0        # flood time of the first drop (when the flood exists), s
     infiltration_mm_h = 0.0
 
     [terrain]                  # kind = "canyon" | "dem"
@@ -75,6 +76,7 @@ _TOP = {
     "boundary",
     "priors",
     "flood_threshold_m",
+    "sensing_start_s",
 }
 _TERRAIN = {"kind", "nx", "ny", "length_x_m", "length_y_m", "path", "window", "step"}
 _CLOUD = {"x_m", "y_m", "spread_m", "rate_mm_h", "vx_m_s", "vy_m_s"}
@@ -111,6 +113,16 @@ class Scenario:
     priors: tuple[PriorSpec, ...] = field(default=())
     flood_threshold_m: float = 0.01
     manning_default: float = 0.03
+    sensing_start_s: float = 0.0
+
+    @property
+    def sensing_first_step(self) -> int:
+        """Output step whose reads the first planning step makes (``sensing_start_s / dT``).
+
+        Planning step 0 covers flood time ``(sensing_start_s, sensing_start_s + dT]``.
+        """
+        return round(self.sensing_start_s / self.output_dt_s)
+
     rain_factor: np.ndarray | None = None
 
     @property
@@ -290,8 +302,15 @@ def parse_scenario(data: dict[str, Any], *, base: Path | None = None, source: st
         priors=tuple(priors),
         flood_threshold_m=_num(data, "flood_threshold_m", where, 0.01),
         manning_default=n0,
+        sensing_start_s=_num(data, "sensing_start_s", where, 0.0),
     )
     sc.setup().check()
+    n_start = sc.sensing_start_s / out_dt
+    if not (0 <= sc.sensing_start_s < duration and abs(n_start - round(n_start)) < 1e-9):
+        raise InputError(
+            f"{where}.sensing_start_s must be a multiple of output_dt_s ({out_dt:g} s) in "
+            f"[0, duration_s), got {sc.sensing_start_s:g}"
+        )
     return sc
 
 

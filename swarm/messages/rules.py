@@ -49,6 +49,7 @@ __all__ = [
     "WIRE_DTYPES",
     "XY",
     "Array",
+    "Bool",
     "Bytes",
     "DecodeError",
     "Float",
@@ -261,6 +262,13 @@ class Int(Rule):
         if not self.lo <= value <= self.hi:
             raise Invalid("value", f"{value} is outside [{self.lo}, {self.hi}]")
         return value
+
+
+class Bool(Rule):
+    def check(self, value: Any) -> bool:
+        if not isinstance(value, bool | np.bool_):
+            raise Invalid("field", f"expected true or false, got {type(value).__name__}")
+        return bool(value)
 
 
 class Float(Rule):

@@ -37,6 +37,7 @@ from swarm.messages.rules import (
     UNIX_S,
     XY,
     Array,
+    Bool,
     Bytes,
     Float,
     Int,
@@ -260,6 +261,16 @@ class Measurement(Message):
         Bound of the measurement error on (vx, vy), m/s, both > 0.
     measured_at : float
         Time of the measurement, unix seconds.
+    depth_m : float, optional
+        Water depth at the drifter at the end of the read (its pressure
+        sensor, or the UAV's altimeter over the water against the known bed),
+        m; may read slightly below 0 where the ground is dry (the error is
+        not clipped). None: not measured.
+    depth_error_m : float, optional
+        Standard deviation of the depth's error, m (> 0); given with ``depth_m``.
+    stranded : bool
+        The drifter was grounded (water shallower than its draft) during the
+        read: its velocity says nothing about the flow (the depth still does).
     """
 
     TAG: ClassVar[str] = "measurement"
@@ -275,6 +286,9 @@ class Measurement(Message):
         "velocity": Tuple(Float(), length=2),
         "error_bound": Tuple(Float(positive=True), length=2),
         "measured_at": UNIX_S,
+        "depth_m": Optional(Float()),
+        "depth_error_m": Optional(Float(positive=True)),
+        "stranded": Bool(),
     }
 
     measurement_id: str
@@ -288,6 +302,13 @@ class Measurement(Message):
     velocity: tuple[float, float]
     error_bound: tuple[float, float]
     measured_at: float
+    depth_m: float | None = None
+    depth_error_m: float | None = None
+    stranded: bool = False
+
+    def _check(self) -> None:
+        if (self.depth_m is None) != (self.depth_error_m is None):
+            raise Invalid("value", "depth_m and depth_error_m come together")
 
 
 @register
@@ -388,6 +409,15 @@ class FloodEstimate(Message):
         Measurements the estimate is based on.
     physical_mean, physical_std : ndarray, float64 (k,), optional
         The estimate in physical units (mean, standard deviation >= 0).
+    credible_lower, credible_upper : ndarray, float64 (k,), optional
+        Each parameter's central 90 % credible interval (of ``xi``).
+    local_jacobian : ndarray, float32 (L, ny, nx, 3, k), optional
+        The local surrogate the estimate was computed on, for the first ``L``
+        steps (``L <= T``): d(vx, vy, depth)/dxi at ``xi``, so that a field at
+        ``x`` is ``velocity``/``depth`` + ``J (x - xi)``. Agents plan on it.
+    local_error : ndarray, float32 (L, ny, nx, 3), optional
+        Standard deviation of that surrogate's error per cell and step (its
+        fit residual and the flood model's error), m/s and m, >= 0.
     """
 
     TAG: ClassVar[str] = "flood_estimate"
@@ -408,6 +438,10 @@ class FloodEstimate(Message):
         "n_measurements": COUNT,
         "physical_mean": Optional(Array(("float64",), ("k",), finite=True)),
         "physical_std": Optional(Array(("float64",), ("k",), finite=True, lo=0.0)),
+        "credible_lower": Optional(Array(("float64",), ("k",), finite=True)),
+        "credible_upper": Optional(Array(("float64",), ("k",), finite=True)),
+        "local_jacobian": Optional(Array(("float32",), ("L", "ny", "nx", 3, "k"), finite=True)),
+        "local_error": Optional(Array(("float32",), ("L", "ny", "nx", 3), finite=True, lo=0.0)),
     }
 
     version: int
@@ -424,8 +458,16 @@ class FloodEstimate(Message):
     n_measurements: int
     physical_mean: NDArray[np.float64] | None = None
     physical_std: NDArray[np.float64] | None = None
+    credible_lower: NDArray[np.float64] | None = None
+    credible_upper: NDArray[np.float64] | None = None
+    local_jacobian: NDArray[np.float32] | None = None
+    local_error: NDArray[np.float32] | None = None
 
     def _check(self) -> None:
+        if self.local_jacobian is not None and self.local_jacobian.shape[0] > self.depth.shape[0]:
+            raise Invalid("value", "local_jacobian has more steps than depth")
+        if (self.local_jacobian is None) != (self.local_error is None):
+            raise Invalid("value", "local_jacobian and local_error come together")
         cov = self.cov
         with np.errstate(all="ignore"):  # an overflow means "not symmetric", not a warning
             symmetric = not cov.size or bool(
@@ -498,6 +540,10 @@ class DrifterFix(Message):
         Mean velocity (vx east, vy south) over the window, m/s.
     error_bound : (float, float)
         Bound of the velocity error, m/s, both > 0.
+    depth_m, depth_error_m : float, optional
+        The drifter's pressure-sensor depth at ``t1_s`` and its error SD, m.
+    stranded : bool
+        The drifter was grounded during the window (:class:`Measurement`).
     """
 
     TAG: ClassVar[str] = "drifter_fix"
@@ -509,6 +555,9 @@ class DrifterFix(Message):
         "y_m": XY,
         "velocity": Tuple(Float(), length=2),
         "error_bound": Tuple(Float(positive=True), length=2),
+        "depth_m": Optional(Float()),
+        "depth_error_m": Optional(Float(positive=True)),
+        "stranded": Bool(),
     }
 
     drifter_id: str
@@ -518,6 +567,9 @@ class DrifterFix(Message):
     y_m: float
     velocity: tuple[float, float]
     error_bound: tuple[float, float]
+    depth_m: float | None = None
+    depth_error_m: float | None = None
+    stranded: bool = False
 
     def _check(self) -> None:
         if not self.t0_s < self.t1_s:

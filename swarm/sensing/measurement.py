@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from swarm.errors import InputError
-from swarm.sensing.model import VelocitySurrogate
+from swarm.sensing.model import FieldSurrogate
 
 __all__ = ["MeasurementModel"]
 
@@ -89,14 +89,14 @@ class MeasurementModel:
         return 2 if self.depth_error_m is None else 3
 
     def model_sigma(
-        self, surrogate: VelocitySurrogate, step: int, cells: NDArray[np.int64]
+        self, surrogate: FieldSurrogate, step: int, cells: NDArray[np.int64]
     ) -> NDArray[np.float64]:
         """(n,) scaled surrogate error standard deviation at ``cells`` (n, 2), m/s."""
         return self.model_error_scale * surrogate.model_sigma(step, cells)
 
     def weigh(
         self,
-        surrogate: VelocitySurrogate,
+        surrogate: FieldSurrogate,
         step: int,
         cells: NDArray[np.int64],
         jac: NDArray[np.float64],
@@ -113,7 +113,7 @@ class MeasurementModel:
 
     def rows(
         self,
-        surrogate: VelocitySurrogate,
+        surrogate: FieldSurrogate,
         xi: NDArray[np.float64],
         step: int,
         cells: NDArray[np.int64],

@@ -27,6 +27,7 @@ wet/dry edge times the cell's root-mean-square velocity over the prior
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -35,7 +36,41 @@ from swarm.errors import InputError
 from swarm.pce.database import CoefficientDatabase
 from swarm.pce.expansion import basis_norms, hermite_he
 
-__all__ = ["LinearModel", "VelocitySurrogate", "linear_model"]
+__all__ = ["FieldSurrogate", "LinearModel", "VelocitySurrogate", "linear_model"]
+
+
+@runtime_checkable
+class FieldSurrogate(Protocol):
+    """What a planner reads of a surrogate: velocities, depths, their Jacobians and errors.
+
+    :class:`VelocitySurrogate` (the global PCE) and
+    :class:`~swarm.sensing.local.LocalSurrogate` (the ground's re-fit around
+    the posterior) both are one.
+    """
+
+    k: int
+    #: (database steps, ny, nx)
+    shape: tuple[int, int, int]
+
+    def at(
+        self, xi: ArrayLike, step: int, cells: ArrayLike
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(v (n, 2), jac (n, 2, k)) at ``xi`` for cells (n, 2) at database ``step``."""
+        ...
+
+    def depth_at(
+        self, xi: ArrayLike, step: int, cells: ArrayLike
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(h (n,), jac (n, k)) of the depth."""
+        ...
+
+    def model_sigma(self, step: int, cells: ArrayLike) -> NDArray[np.float64]:
+        """(n,) error SD of a velocity component, m/s."""
+        ...
+
+    def depth_model_sigma(self, step: int, cells: ArrayLike) -> NDArray[np.float64]:
+        """(n,) error SD of the depth, m."""
+        ...
 
 
 @dataclass(frozen=True)

@@ -42,6 +42,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -51,6 +52,9 @@ from swarm.pce.database import CoefficientDatabase
 from swarm.pce.expansion import multi_indices
 from swarm.sensing.estimate import MembershipBounds, set_membership
 
+if TYPE_CHECKING:
+    from swarm.sensing.local import LocalSurrogate
+
 __all__ = [
     "CI90_Z",
     "FieldsFn",
@@ -58,6 +62,7 @@ __all__ = [
     "ModelError",
     "Posterior",
     "Reads",
+    "fields_function",
     "fit_local",
     "prior_posterior",
     "update_posterior",
@@ -233,6 +238,29 @@ class Reads:
         )
 
 
+def fields_function(scenario: Any, *, workers: int = 1) -> FieldsFn:
+    """``fields(points)``: the scenario's flood model (vx, vy, depth) at normalised points."""
+    from swarm.pce.build import run_member
+
+    mean = np.array([p.mean for p in scenario.priors])
+    std = np.array([p.std for p in scenario.priors])
+
+    def one(x: NDArray[np.float64]) -> NDArray[np.float64]:
+        r = run_member(scenario, mean + std * x)
+        return np.stack([r["vx"], r["vy"], r["depth"]], axis=-1)
+
+    def fields(points: NDArray[np.float64]) -> NDArray[np.float64]:
+        pts = list(np.atleast_2d(points))
+        if workers <= 1 or len(pts) == 1:
+            return np.stack([one(p) for p in pts])
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=workers) as ex:  # the model releases the GIL
+            return np.stack(list(ex.map(one, pts)))
+
+    return fields
+
+
 def _stencil(
     pos: NDArray[np.float64], ny: int, nx: int
 ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
@@ -293,6 +321,28 @@ class LocalFit:
         jac = np.einsum("nq,nqk->nk", w, self.jac[st, r, c, q])
         res = (w * self.residual_sd[st, r, c, q]).sum(axis=1)
         return val + jac @ (x - self.centre), jac, res
+
+    def surrogate(
+        self, xi: ArrayLike, model_error: ModelError, *, first: int = 0, steps: int | None = None
+    ) -> LocalSurrogate:
+        """The fit as a :class:`~swarm.sensing.local.LocalSurrogate` at ``xi``, for
+        database steps ``first`` to ``first + steps - 1`` (default: to the last).
+
+        Its values are the fit's at ``xi``; its error is the fit residual and
+        the model error at those values.
+        """
+        from swarm.sensing.local import LocalSurrogate
+
+        x = np.asarray(xi, dtype=np.float64).reshape(-1)
+        last = self.values.shape[0] if steps is None else min(first + steps, self.values.shape[0])
+        if not 0 <= first < last:
+            raise InputError(f"local surrogate: steps {first}..{last - 1} are empty")
+        jac = self.jac[first:last]
+        vals = self.values[first:last] + jac @ (x - self.centre)
+        res = self.residual_sd[first:last]
+        kind = np.broadcast_to(np.arange(3), res.shape).ravel()
+        model = model_error.sd(kind, vals.ravel()).reshape(res.shape)
+        return LocalSurrogate(x, first, vals, jac, np.hypot(res, model))
 
     def database(
         self, template: CoefficientDatabase, model_error: ModelError | None = None

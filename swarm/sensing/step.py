@@ -52,7 +52,7 @@ from numpy.typing import NDArray
 
 from swarm.errors import InputError
 from swarm.sensing.measurement import MeasurementModel
-from swarm.sensing.model import VelocitySurrogate
+from swarm.sensing.model import FieldSurrogate
 from swarm.sensing.problem import PLAN_CRITERIA, DropProblem, RowsFn
 from swarm.sensing.reachable import reachable_cells
 from swarm.sensing.relax import bound_drops, certified_gap
@@ -223,7 +223,7 @@ def _candidates(problem: DropProblem) -> int:
 
 
 def _setup(
-    surrogate: VelocitySurrogate,
+    surrogate: FieldSurrogate,
     prior: tuple[NDArray[np.float64], NDArray[np.float64]],
     starts: NDArray[np.int64],
     settings: PlanSettings,
@@ -265,7 +265,7 @@ def _setup(
 
 
 def plan_step(
-    surrogate: VelocitySurrogate,
+    surrogate: FieldSurrogate,
     prior: tuple[NDArray[np.float64], NDArray[np.float64]],
     starts: NDArray[np.int64],
     settings: PlanSettings,
@@ -281,7 +281,7 @@ def plan_step(
 
     Parameters
     ----------
-    surrogate : VelocitySurrogate
+    surrogate : FieldSurrogate
         The PCE of the drifters' velocities (T steps of (ny, nx) cells, k
         parameters).
     prior : (xi (k,), info (k, k))
@@ -367,7 +367,7 @@ def plan_step(
 
 def certify_plan(
     plan: StepPlan,
-    surrogate: VelocitySurrogate,
+    surrogate: FieldSurrogate,
     prior: tuple[NDArray[np.float64], NDArray[np.float64]],
     starts: NDArray[np.int64],
     settings: PlanSettings,

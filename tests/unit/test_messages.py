@@ -230,6 +230,14 @@ VARIANTS: list[Message] = [
     estimate(physical_mean=None, physical_std=None),
     estimate(flooded=np.ones((T, NY, NX), dtype=np.uint8)),
     ack(kind="measurement", ids=("a",)),
+    measurement(depth_m=0.12, depth_error_m=0.02, stranded=True),
+    fix(depth_m=-0.01, depth_error_m=0.02, stranded=False),
+    estimate(
+        credible_lower=np.array([-0.5, -1.0]),
+        credible_upper=np.array([0.7, 0.2]),
+        local_jacobian=np.ones((1, NY, NX, 3, K), dtype=np.float32),
+        local_error=np.full((1, NY, NX, 3), 0.01, dtype=np.float32),
+    ),
 ]
 
 
@@ -730,3 +738,17 @@ def test_decode_stats_bounds_its_keys() -> None:
     assert stats.total == 10
     assert stats.count(key=DecodeStats.OTHER) == 7
     assert len(stats.snapshot()["entries"]) == 4
+
+
+def test_a_depth_comes_with_its_error_and_a_local_surrogate_with_its_error() -> None:
+    with pytest.raises(MessageError, match="come together"):
+        measurement(depth_m=0.1)
+    with pytest.raises(MessageError, match="come together"):
+        estimate(local_jacobian=np.ones((1, NY, NX, 3, K), dtype=np.float32))
+    with pytest.raises(MessageError, match="more steps"):
+        estimate(
+            local_jacobian=np.ones((T + 1, NY, NX, 3, K), dtype=np.float32),
+            local_error=np.ones((T + 1, NY, NX, 3), dtype=np.float32),
+        )
+    with pytest.raises(MessageError):
+        measurement(stranded="yes")

@@ -1,0 +1,201 @@
+"""The flood model's error against a world, measured before a mission (:func:`calibrate_model_error`).
+
+The ground's estimator needs to know how far its flood model is from the
+flood (:class:`~swarm.sensing.posterior.ModelError`). Like the PCE database,
+that is measured before the mission, offline: on worlds
+(:class:`~swarm.world.model.World`) drawn by seeds no mission uses, the truth
+against the model at the same parameters, at the points and times drifters
+would read. For the canyon's default truth (2x finer grid, rain perturbation
+SD 0.3 over 400 m) the fit is quoted in docs/world.md.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from itertools import pairwise
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from swarm.errors import InputError
+from swarm.flood.scenario import Scenario
+from swarm.sensing.posterior import FieldsFn, ModelError
+from swarm.world.model import hidden_parameters
+from swarm.world.truth import TruthSpec
+
+__all__ = ["calibrate_model_error"]
+
+
+def calibrate_model_error(
+    scenario: Scenario,
+    fields: FieldsFn,
+    *,
+    first: int,
+    steps: int,
+    seeds: Sequence[int],
+    truth: TruthSpec | None = None,
+    draft_m: float = 0.05,
+    points: int = 400,
+) -> tuple[ModelError, dict[str, Any]]:
+    """The flood model's error against the world, measured on draws the mission never sees.
+
+    For each seed: parameters from the prior, the world at them and the flood
+    model at them; at ``points`` random wet points (true depth at least the
+    draft) of every sensing step, the truth read at the point against the
+    model read bilinearly there. Fitted: the floor and relative part of each
+    observable's error SD (least squares on squared errors binned by the
+    model's value), and the correlation length and time from the
+    residuals' empirical correlation (pairs within and across steps).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The ground's scenario (its model; the world is built from it).
+    fields : FieldsFn
+        The model's (vx, vy, depth) at normalised points
+        (:func:`swarm.sensing.posterior.fields_function`).
+    first, steps : int
+        Database step of planning step 0 and the mission's planning steps.
+    seeds : sequence of int
+        Seeds of the calibration worlds (parameters and rain), none of them
+        a mission's.
+    truth : TruthSpec, optional
+        How the worlds differ from the model (default: ``TruthSpec()``).
+    draft_m : float
+        Only points with at least this true depth count (where drifters float).
+    points : int
+        Points per world and step.
+
+    Raises
+    ------
+    InputError
+        No calibration world has water above the draft.
+    """
+    from swarm.pce.build import scenario_grid
+    from swarm.world.model import World
+
+    grid = scenario_grid(scenario)
+    k = len(scenario.priors)
+    rng = np.random.default_rng([len(seeds), 4242])
+    rows: list[NDArray[np.float64]] = []  # columns: kind, x, y, flood t, model, error
+    for seed in seeds:
+        xi = hidden_parameters(seed, k)
+        world = World(scenario, xi, truth=truth, first_step=first, seed=seed, draft_m=draft_m)
+        model = fields(xi[None])[0]  # (T, ny, nx, 3)
+        for s in range(steps):
+            t = first + s  # its reads are at output time T[t]: world fields index t + 1
+            xy = np.column_stack([rng.uniform(0, grid.extent_m[0], points * 8),
+                                  rng.uniform(0, grid.extent_m[1], points * 8)])  # fmt: skip
+            truth_f = np.stack([world.vx[t + 1], world.vy[t + 1], world.depth[t + 1]], -1)
+            tv = _bilinear(truth_f, world.truth_grid.fractional_cells(xy))
+            wet = np.nonzero(tv[:, 2] >= draft_m)[0][:points]
+            if len(wet) == 0:
+                continue
+            mv = _bilinear(model[t], grid.fractional_cells(xy[wet]))
+            ft = float(world.times_s[t + 1])
+            for q in range(3):
+                rows.append(np.column_stack([
+                    np.full(len(wet), q), xy[wet], np.full(len(wet), ft), mv[:, q],
+                    tv[wet, q] - mv[:, q],
+                ]))  # fmt: skip
+    if not rows:
+        raise InputError("model-error calibration: the world never has water above the draft")
+    arr = np.vstack(rows)
+    fit: dict[str, Any] = {"seeds": list(seeds), "points": int(arr.shape[0] // 3)}
+    floors, rels = [], []
+    for kinds in ((0, 1), (2,)):
+        sel = np.isin(arr[:, 0], kinds)
+        val, err = np.abs(arr[sel, 4]), arr[sel, 5]
+        floor2, rel2 = _floor_rel(val, err)
+        floors.append(np.sqrt(floor2))
+        rels.append(np.sqrt(rel2))
+    length, tcorr = _correlation(arr, floors, rels)
+    me = ModelError(
+        velocity_floor_m_s=float(floors[0]), velocity_rel=float(rels[0]),
+        depth_floor_m=float(floors[1]), depth_rel=float(rels[1]),
+        corr_length_m=length, corr_time_s=tcorr,
+    )  # fmt: skip
+    fit.update(
+        velocity_rms_m_s=float(np.sqrt(np.mean(arr[arr[:, 0] < 2, 5] ** 2))),
+        depth_rms_m=float(np.sqrt(np.mean(arr[arr[:, 0] == 2, 5] ** 2))),
+    )
+    return me, fit
+
+
+def _bilinear(field: NDArray[np.float64], pos: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(n, 3) a (ny, nx, 3) field read bilinearly at fractional (row, col) positions, clamped."""
+    from swarm.sensing.inverse import bilinear_stencil
+
+    ny, nx = field.shape[:2]
+    corners, w = bilinear_stencil(pos, ny, nx)
+    return np.asarray((w[..., None] * field[corners[..., 0], corners[..., 1]]).sum(axis=1))
+
+
+def _floor_rel(val: NDArray[np.float64], err: NDArray[np.float64]) -> tuple[float, float]:
+    """(floor^2, rel^2) of ``E[err^2] = floor^2 + rel^2 val^2``, fitted on value bins."""
+    edges = np.unique(np.quantile(val, np.linspace(0, 1, 11)))
+    xs, ys = [], []
+    for lo, hi in pairwise(edges):
+        sel = (val >= lo) & (val <= hi)
+        if sel.sum() >= 5:
+            xs.append(float(np.mean(val[sel] ** 2)))
+            ys.append(float(np.mean(err[sel] ** 2)))
+    if len(xs) < 2:
+        return float(np.mean(err**2)), 0.0
+    a = np.column_stack([np.ones(len(xs)), xs])
+    from scipy.optimize import nnls
+
+    coef, _ = nnls(a, np.array(ys))
+    return float(coef[0]), float(coef[1])
+
+
+def _correlation(
+    arr: NDArray[np.float64], floors: list[float], rels: list[float]
+) -> tuple[float, float]:
+    """Correlation length (m) and time (s) of the standardised model errors."""
+    sd = np.where(
+        arr[:, 0] == 2,
+        np.hypot(floors[1], rels[1] * np.abs(arr[:, 4])),
+        np.hypot(floors[0], rels[0] * np.abs(arr[:, 4])),
+    )
+    z = arr[:, 5] / np.maximum(sd, 1e-12)
+    rng = np.random.default_rng(5)
+    n = len(z)
+    i = rng.integers(n, size=200_000)
+    j = rng.integers(n, size=200_000)
+    same = (arr[i, 0] == arr[j, 0]) & (i != j)
+    i, j = i[same], j[same]
+    d = np.hypot(arr[i, 1] - arr[j, 1], arr[i, 2] - arr[j, 2])
+    dt = np.abs(arr[i, 3] - arr[j, 3])
+    prod = z[i] * z[j]
+    # correlation at small time lags as a function of distance, then at small distances over time
+    length = _fit_scale(d[dt < 1.0], prod[dt < 1.0], gaussian=True, default=300.0)
+    tcorr = _fit_scale(dt[d < 0.3 * length], prod[d < 0.3 * length], gaussian=False, default=900.0)
+    return length, tcorr
+
+
+def _fit_scale(
+    lag: NDArray[np.float64], prod: NDArray[np.float64], *, gaussian: bool, default: float
+) -> float:
+    """Scale of exp(-lag^2 / 2 L^2) (``gaussian``) or exp(-lag / L) fitted to binned products."""
+    if lag.size < 100 or not (lag > 0).any():
+        return default
+    edges = np.quantile(lag, np.linspace(0, 1, 16))
+    best, best_l = np.inf, default
+    centres, corr = [], []
+    for lo, hi in pairwise(edges):
+        sel = (lag >= lo) & (lag < hi)
+        if sel.sum() >= 20:
+            centres.append(float(lag[sel].mean()))
+            corr.append(float(prod[sel].mean()))
+    if not centres:
+        return default
+    c0 = max(corr[0], 1e-3)
+    lc, cc = np.array(centres), np.array(corr) / c0
+    for scale in np.geomspace(max(lc.max() * 1e-3, 1e-3), lc.max() * 20.0, 400):
+        model = np.exp(-0.5 * (lc / scale) ** 2) if gaussian else np.exp(-lc / scale)
+        e = float(((cc - model) ** 2).sum())
+        if e < best:
+            best, best_l = e, float(scale)
+    return best_l
