@@ -415,9 +415,14 @@ class GroundStation:
                 "xi": msg.xi.tolist(),
                 "lower": msg.lower.tolist(),
                 "upper": msg.upper.tolist(),
+                "sd": np.sqrt(np.clip(np.diag(msg.cov), 0.0, None)).tolist(),
+                "credible_lower": None if msg.credible_lower is None
+                else msg.credible_lower.tolist(),
+                "credible_upper": None if msg.credible_upper is None
+                else msg.credible_upper.tolist(),
                 "criterion": crit,
             }
-        )
+        )  # fmt: skip
         self.transport.publish_reliable(estimate_key(self.mission), msg)
         for listener in self.listeners:
             try:

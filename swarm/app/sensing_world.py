@@ -389,7 +389,7 @@ def mission_scenario(
     Planning step 0 covers flood time ``(start_s, start_s + dT]``: its reads
     are at the output time ``start_s + dT``, database step ``start_s / dT``.
     The scenario's duration is extended (never shortened) to hold every step
-    of the mission and of the last horizon. ``start_s`` None: the scenario's
+    of the mission (plans near the end see a shorter horizon). ``start_s`` None: the scenario's
     ``sensing_start_s``.
     """
     import dataclasses
@@ -402,7 +402,7 @@ def mission_scenario(
     first = round(start_s / dt)
     if abs(first * dt - start_s) > 1e-6:
         raise InputError(f"--sensing-start {start_s:g} s is not a multiple of the {dt:g} s step")
-    need = (first + steps + horizon - 1) * dt
+    need = (first + steps) * dt  # the last horizon is capped at the database's end
     if need > scenario.duration_s:
         scenario = dataclasses.replace(scenario, duration_s=need)
     return scenario, first

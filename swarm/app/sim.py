@@ -78,7 +78,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     """Flags of ``swarm sim``."""
     p.add_argument("--agents", type=int, default=3)
     p.add_argument(
-        "--steps", type=int, default=None, help="planning steps of 90 s (default: the scenario's)"
+        "--steps",
+        type=int,
+        default=None,
+        help="planning steps of 90 s from the scenario's sensing start (default: all it has)",
     )
     p.add_argument(
         "--time-scale", "--speedup", type=float, default=30.0, help="mission s per wall s"
@@ -90,11 +93,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="AGENT@T1-T2",
         help="cut that agent's ground link from mission time T1 to T2 (s, or with m: minutes)",
     )
-    p.add_argument("--baseline", choices=["none", "random"], default="none",
-                   help="also fly a baseline policy on the same truth (offline)")  # fmt: skip
+    p.add_argument("--baseline", choices=["none", "random", "lawnmower", "max_variance"],
+                   default="none", help="also fly a baseline policy on the same world, "
+                   "estimator and planning step, offline (swarm experiment sensing)")  # fmt: skip
     p.add_argument("--scenario", default="canyon")
     p.add_argument(
         "--truth-seed", "--seed", type=int, default=0, help="seed of the hidden parameters"
+    )
+    p.add_argument(
+        "--truth",
+        choices=("model-error", "same-model"),
+        default="model-error",
+        help="model-error: the hidden flood is not the ground's model (finer grid, correlated "
+        "rain; docs/world.md); same-model: the idealised setting, the model itself",
     )
     p.add_argument("--members", type=int, default=40)
     p.add_argument("--order", type=int, default=2)
@@ -179,7 +190,11 @@ def _wait_for(path: Path, text: str, proc: subprocess.Popen[bytes], timeout: flo
     )
 
 
-def _starts(db_path: Path, j: int, first: int, radius: float) -> list[tuple[int, int]]:
+def _starts(
+    db_path: Path, j: int, first: int, radius: float, draft_m: float = 0.05
+) -> list[tuple[int, int]]:
+    """Start cells: the largest prior velocity variance at the first step, where the prior
+    mean depth floats a drifter (else anywhere), one reach radius apart."""
     from swarm.pce.database import read_database
     from swarm.sensing.reachable import spread_starts
 
@@ -189,6 +204,10 @@ def _starts(db_path: Path, j: int, first: int, radius: float) -> list[tuple[int,
         + db.coef["vy"].astype(np.float64)[1:, first] ** 2
     )
     var = c.sum(axis=0)
+    if "depth" in db.coef:
+        wet = db.coef["depth"][0, first] >= draft_m
+        if wet.sum() >= j:
+            var = np.where(wet, var, 0.0)
     cells = spread_starts(var, j, radius, db.grid.spacing)
     return [(int(r), int(cc)) for r, cc in cells]
 
@@ -345,12 +364,16 @@ class _Mission:
         self.args = args
         self.scenario = load_scenario(args.scenario)
         n_steps_db = round(self.scenario.duration_s / self.scenario.output_dt_s)
-        self.steps = n_steps_db if args.steps is None else int(args.steps)
+        # sensing starts when the scenario says the flood exists (canyon: 22.5 min)
+        self.first = self.scenario.sensing_first_step
+        self.steps = n_steps_db - self.first if args.steps is None else int(args.steps)
         if args.agents < 1 or self.steps < 1 or not args.time_scale > 0:
             raise InputError("--agents and --steps must be >= 1, --time-scale > 0")
-        if self.steps > n_steps_db:
-            raise InputError(f"--steps {self.steps}: the scenario has {n_steps_db} steps")
-        self.first = n_steps_db - self.steps
+        if self.first + self.steps > n_steps_db:
+            raise InputError(
+                f"--steps {self.steps}: the scenario has {n_steps_db - self.first} steps after "
+                f"its sensing start at {self.scenario.sensing_start_s:g} s"
+            )
         self.ids = [f"uav{i + 1}" for i in range(args.agents)]
         self.cuts = [parse_cut(c) for c in args.cut_link]
         for agent, _, _ in self.cuts:
@@ -440,7 +463,8 @@ class _Mission:
             *py, "world", "--mission", args.mission, "--listen", f"{proto}/127.0.0.1:{w_port}",
             "--connect", f"{proto}/127.0.0.1:{g_port}", "--scenario", args.scenario,
             "--truth-seed", str(args.truth_seed), "--first-step", str(self.first),
-            "--steps", str(self.steps), "--time-scale", repr(args.time_scale),
+            "--truth", args.truth, "--steps", str(self.steps),
+            "--time-scale", repr(args.time_scale),
             "--start-in", repr(args.startup), "--out", str(out / "world"), *bus_cfg("world"),
             "--json",
         ])  # fmt: skip
@@ -704,13 +728,16 @@ def _baseline(
     args: argparse.Namespace, db_path: Path, steps: int, first: int,
     starts: list[tuple[int, int]], truth: list[float],
 ) -> dict[str, Any]:  # fmt: skip
-    """The random policy (and the planner) on the same truth and starts, offline."""
+    """A baseline policy (and the planner) on the same world, estimator, planning step and
+    starts, offline (:mod:`swarm.app.sensing_world`)."""
     from swarm.app.sensing_experiment import SensingConfig, run_experiment
+    from swarm.flood.scenario import load_scenario
 
+    dt = load_scenario(args.scenario).output_dt_s
     cfg = SensingConfig(
         scenario=args.scenario, agents=args.agents, steps=steps, seeds=1,
-        seed_offset=args.truth_seed, truth="model", methods=("planned", args.baseline),
-        database=str(db_path), starts=tuple(starts), first_step=first, workers=1,
+        seed_offset=args.truth_seed, truth=args.truth, methods=("planned", args.baseline),
+        database=str(db_path), starts=tuple(starts), sensing_start_s=first * dt, workers=1,
     )  # fmt: skip
     res = run_experiment(cfg, progress=False)
     rec = res["records"][0] if "records" in res else None
@@ -720,6 +747,7 @@ def _baseline(
             out[m] = {
                 "criterion_per_step": [row.get("criterion") for row in r["per_step"]],
                 "rmse_per_step": [row.get("param_rmse") for row in r["per_step"]],
+                "posterior_sd_per_step": [row.get("posterior_sd") for row in r["per_step"]],
                 "xi_hat": r["xi_hat"],
             }
     out["xi_true_check"] = rec["xi_true"] if rec is not None else None

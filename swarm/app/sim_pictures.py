@@ -93,31 +93,48 @@ def uncertainty_picture(report: dict[str, Any], out: Path) -> None:
     steps = np.arange(1, report["steps"] + 1)
     truth = np.asarray(report["param_truth"])
     names = report["param_names"]
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
     ax = axes[0]
     for i, name in enumerate(names):
-        xs = [s for s, h in zip(steps, report["per_step"], strict=True) if h]
-        if not xs:
+        rows = [(s, h) for s, h in zip(steps, report["per_step"], strict=True) if h]
+        if not rows:
             continue
-        mid = [h["xi"][i] for h in report["per_step"] if h]
-        lo = [h["lower"][i] for h in report["per_step"] if h]
-        hi = [h["upper"][i] for h in report["per_step"] if h]
+        xs = [s for s, _ in rows]
+        mid = [h["xi"][i] for _, h in rows]
         (line,) = ax.plot(xs, mid, "-o", ms=3, label=name)
+        if rows[0][1].get("credible_lower") is not None:
+            lo = [h["credible_lower"][i] for _, h in rows]
+            hi = [h["credible_upper"][i] for _, h in rows]
+        else:
+            lo = [h["lower"][i] for _, h in rows]
+            hi = [h["upper"][i] for _, h in rows]
         ax.fill_between(xs, lo, hi, color=line.get_color(), alpha=0.15)
         ax.axhline(truth[i], color=line.get_color(), ls=":", lw=1)
     ax.set_xlabel("planning step")
-    ax.set_ylabel("parameter, prior SD (dotted: truth)")
+    ax.set_ylabel("parameter, prior SD (band: 90 % interval; dotted: truth)")
     ax.legend(fontsize=8)
     ax = axes[1]
-    crit = [c if c is not None else np.nan for c in report["criterion_per_step"]]
-    ax.semilogy(steps, crit, "-o", ms=3, label="mission (paper's norm)")
+    for i, name in enumerate(names):
+        rows = [(s, h) for s, h in zip(steps, report["per_step"], strict=True)
+                if h and h.get("sd") is not None]  # fmt: skip
+        if rows:
+            ax.semilogy([s for s, _ in rows], [h["sd"][i] for _, h in rows], "-o", ms=3,
+                        label=name)  # fmt: skip
+    rmse = [np.nan if v is None else v for v in report["rmse_per_step"]]
+    ax.semilogy(steps, rmse, "k--", lw=1.5, label="RMSE against the truth")
     base = report.get("baseline") or {}
     for m in ("planned", base.get("policy")):
         if m and m in base:
-            ax.semilogy(np.arange(1, len(base[m]["criterion_per_step"]) + 1),
-                        base[m]["criterion_per_step"], "--", label=f"offline {m}")  # fmt: skip
+            vals = [np.nan if v is None else v for v in base[m]["rmse_per_step"]]
+            ax.semilogy(np.arange(1, len(vals) + 1), vals, ":", label=f"offline {m} RMSE")
     ax.set_xlabel("planning step")
-    ax.set_ylabel("uncertainty criterion")
+    ax.set_ylabel("posterior SD, RMSE (prior SD)")
+    ax.legend(fontsize=7)
+    ax = axes[2]
+    crit = [c if c is not None else np.nan for c in report["criterion_per_step"]]
+    ax.semilogy(steps, crit, "-o", ms=3, label="mission")
+    ax.set_xlabel("planning step")
+    ax.set_ylabel("the PCE paper's eq. 9 (not the uncertainty)")
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "uncertainty.png", dpi=110)

@@ -252,7 +252,8 @@ def build_report(
     history = ground.get("history", [])
     per_step = []
     for s_i in range(steps):
-        need = len(agent_reports) * (s_i + 1)  # the estimate once steps 0..s_i were all in
+        # the estimate once steps 0..s_i were all in (a skipped step measures nothing)
+        need = sum(sum(1 for q in range(s_i + 1) if q not in skipped[a]) for a in agent_reports)
         per_step.append(next((e for e in history if e["n_measurements"] >= need), None))
     legs = {a: r.get("coverage", {}) for a, r in agent_reports.items()}
     return {
@@ -283,14 +284,24 @@ def build_report(
                 "upper": h["upper"],
                 "criterion": h["criterion"],
                 "rmse": float(np.sqrt(np.mean((np.asarray(h["xi"]) - truth) ** 2))),
+                "sd": h.get("sd"),
+                "credible_lower": h.get("credible_lower"),
+                "credible_upper": h.get("credible_upper"),
             }
             for h in per_step
         ],
+        # the PCE paper's eq. 9, reported as that: not the mission's uncertainty (docs/sensing.md)
         "criterion_per_step": [h["criterion"] if h else None for h in per_step],
         "rmse_per_step": [
             float(np.sqrt(np.mean((np.asarray(h["xi"]) - truth) ** 2))) if h else None
             for h in per_step
         ],
+        "param_rmse_per_step": [
+            float(np.sqrt(np.mean((np.asarray(h["xi"]) - truth) ** 2))) if h else None
+            for h in per_step
+        ],
+        "posterior_sd_per_step": [h.get("sd") if h else None for h in per_step],
+        "ci90_holds_truth": _ci90_holds(history[-1] if history else None, truth),
         "param_rmse": float(np.sqrt(np.mean((xi - truth) ** 2))),
         "prior_rmse": float(np.sqrt(np.mean(truth**2))),
         "coverage_pct": _coverage_pct(
@@ -407,6 +418,14 @@ def trajectory_line(r: dict[str, Any]) -> str:
             f"of QP), {f} by the guidance law")  # fmt: skip
 
 
+def _ci90_holds(h: dict[str, Any] | None, truth: Any) -> list[bool] | None:
+    """Per parameter: the final estimate's 90 % credible interval holds the truth."""
+    if h is None or h.get("credible_lower") is None:
+        return None
+    lo, hi = np.asarray(h["credible_lower"]), np.asarray(h["credible_upper"])
+    return [bool(v) for v in (lo <= truth) & (truth <= hi)]
+
+
 def markdown(r: dict[str, Any]) -> str:
     def vec(v: list[float]) -> str:
         return "[" + ", ".join(f"{x:+.2f}" for x in v) + "]"
@@ -426,16 +445,23 @@ def markdown(r: dict[str, Any]) -> str:
             extra = (f" | {num(b_plan[i] if i < len(b_plan) else None, '.3f')}"
                      f" | {num(b_pol[i] if i < len(b_pol) else None, '.3f')}")  # fmt: skip
         if h is None:
-            rows.append(f"| {i + 1} | - | - | - | - | -{extra} |")
+            rows.append(f"| {i + 1} | - | - | - | - | - | - | -{extra} |")
             continue
         inside = np.all((np.asarray(h["lower"]) <= truth) & (truth <= np.asarray(h["upper"])))
+        sd = "-" if h.get("sd") is None else vec(h["sd"]).replace("+", "")
+        ci = "-"
+        if h.get("credible_lower") is not None:
+            lo, hi = np.asarray(h["credible_lower"]), np.asarray(h["credible_upper"])
+            ci = f"{int(((lo <= truth) & (truth <= hi)).sum())}/{truth.size}"
         rows.append(
-            f"| {i + 1} | v{h['version']} ({h['n_measurements']}) | {vec(h['xi'])} "
-            f"| {h['rmse']:.3f} | {num(h['criterion'])} | {'yes' if inside else 'no'}{extra} |"
+            f"| {i + 1} | v{h['version']} ({h['n_measurements']}) | {vec(h['xi'])} | {sd} "
+            f"| {h['rmse']:.3f} | {ci} | {'yes' if inside else 'no'} | {num(h['criterion'])}"
+            f"{extra} |"
         )
-    head = ("| step | estimate (measurements) | parameters (prior SD) | RMSE | paper criterion "
-            "| truth inside the set-membership box |")  # fmt: skip
-    sep = "|---|---|---|---|---|---|"
+    head = ("| step | estimate (measurements) | parameters (prior SD) | posterior SD | RMSE "
+            "| 90 % intervals holding the truth | truth inside the set-membership box "
+            "| the PCE paper's eq. 9 (not an uncertainty) |")  # fmt: skip
+    sep = "|---|---|---|---|---|---|---|---|"
     if pol:
         head += f" offline planner RMSE | offline {pol} RMSE |"
         sep += "---|---|"
