@@ -46,7 +46,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "flood model by finite differences",
     )  # fmt: skip
     p.add_argument(
-        "--calibration-seeds", type=int, default=6,
+        "--calibration-seeds", type=int, default=10,
         help="worlds the flood model's error is measured on at start (posterior)",
     )  # fmt: skip
     p.add_argument("--duration", type=float, default=0.0, help="exit after this many s (0: run)")

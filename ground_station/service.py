@@ -103,7 +103,7 @@ class GroundConfig:
     database_version: int = 1
     estimator: str = "posterior"
     local_steps: int = 6
-    calibration_seeds: int = 6
+    calibration_seeds: int = 10
     draft_m: float = 0.05
 
     def check(self) -> None:

@@ -99,7 +99,7 @@ def add_sensing_arguments(p: argparse.ArgumentParser) -> None:
         help="flood time of the first drop, s (default: the scenario's sensing_start_s)",
     )
     p.add_argument(
-        "--calibration-seeds", type=int, default=6, help="worlds the model error is measured on"
+        "--calibration-seeds", type=int, default=10, help="worlds the model error is measured on"
     )
     p.add_argument("--criterion", default="a_opt", help="a_opt (default), d_opt, e_opt or paper")
     p.add_argument(

@@ -117,7 +117,7 @@ class SensingConfig:
     depth_error_m: float = 0.02
     draft_m: float = 0.05
     sensing_start_s: float | None = None
-    calibration_seeds: int = 6
+    calibration_seeds: int = 10
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property

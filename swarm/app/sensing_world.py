@@ -39,10 +39,12 @@ from numpy.typing import NDArray
 from swarm.errors import InfeasibleError, InputError
 from swarm.pce.database import CoefficientDatabase
 from swarm.pce.grid import GridInfo
+from swarm.sensing.conditioned import ConditionedSurrogate
 from swarm.sensing.design import criterion as design_criterion
 from swarm.sensing.local import LocalSurrogate, plan_wet_step, towards_water
 from swarm.sensing.local import dry_mask as local_dry_mask
 from swarm.sensing.measurement import MeasurementModel
+from swarm.sensing.model import FieldSurrogate
 from swarm.sensing.posterior import (
     FieldsFn,
     ModelError,
@@ -101,6 +103,7 @@ class WorldProblem:
     prior: Posterior
     fields: FieldsFn
     methods: tuple[str, ...]
+    condition: bool = True
 
     @property
     def k(self) -> int:
@@ -206,8 +209,12 @@ class _WorldRun:
                 horizon=pb.horizon, criterion=crit, radius_m=pb.radius_m,
                 min_separation_m=pb.min_separation_m, certify=False,
             )  # fmt: skip
+            plan_sur: FieldSurrogate = sur
+            if pb.condition:  # rows as innovations given the past reads' correlated errors
+                plan_sur = ConditionedSurrogate(sur, self.post, self._reads(), pb.model_error,
+                                           pb.db.times_s, pb.grid.spacing)  # fmt: skip
             wet = plan_wet_step(
-                sur, (self.post.mean, self.post.cov), pos, settings, step=t,
+                plan_sur, (self.post.mean, self.post.cov), pos, settings, step=t,
                 spacing=pb.grid.spacing, measurement=self._measurement(), draft_m=pb.draft_m,
                 past_rows=self._past_rows() if crit == "paper" else None,
             )  # fmt: skip
@@ -438,6 +445,7 @@ def build_world_problem(
         depth_error_m=cfg.depth_error_m, draft_m=cfg.draft_m,
         min_separation_m=cfg.min_separation_m, criterion=cfg.criterion,
         model_error=ModelError(), prior=prior, fields=fields, methods=cfg.method_list,
+        condition=bool(cfg.extra.get("condition", True)),
     )  # fmt: skip
     seeds = [100_000 + i for i in range(cfg.calibration_seeds)]
     me, info = calibrate_model_error(

@@ -28,9 +28,10 @@ around the current posterior and updates the posterior on it
    With the prior N(0, I), the Gauss-Newton step on the local fit gives the
    new mean and covariance (Laplace).
 3. **Iterate**: re-fit at the new mean until the mean moves less than
-   ``tol`` posterior SDs; a step that raises the objective (misfit plus
-   prior) on the model itself is halved. Started from the previous
-   posterior, one or two re-fits per estimate.
+   ``tol`` posterior SDs (0.25: the fit spans one SD around its centre); a
+   step that raises the objective (misfit plus prior) on the model itself is
+   halved. Started from the previous posterior, one or two re-fits per
+   estimate.
 
 The 90 % credible interval of each parameter is ``mean +- 1.645 sd``; the
 set-membership bounds use the same local fit
@@ -62,6 +63,7 @@ __all__ = [
     "ModelError",
     "Posterior",
     "Reads",
+    "error_covariance",
     "fields_function",
     "fit_local",
     "prior_posterior",
@@ -86,11 +88,16 @@ class ModelError:
     A velocity component's error has the standard deviation
     ``sqrt(velocity_floor^2 + (velocity_rel * |v|)^2)``, the depth's
     ``sqrt(depth_floor^2 + (depth_rel * h)^2)`` (``|v|``, ``h``: the values
-    measured). Errors of the same kind are correlated as
-    ``exp(-d^2 / (2 L^2)) exp(-|dt| / T)`` in distance ``d`` (m) and flood
-    time ``dt`` (s); different kinds are independent. The defaults are
-    placeholders; :func:`swarm.app.sensing_world.calibrate_model_error`
-    measures them for a world.
+    measured). Errors of the same kind at distance ``d`` (m) and flood-time
+    lag ``dt`` (s) are correlated as
+
+        rho = (corr_map + corr_local exp(-d^2 / (2 L^2))) exp(-|dt| / T),
+
+    a map-wide part (an offset the whole flood shares, e.g. from the rain
+    the model does not have), a local part of length ``L``, and the rest
+    (``1 - corr_map - corr_local``) independent per read; different kinds are
+    independent. The defaults are placeholders;
+    :func:`swarm.world.calibrate.calibrate_model_error` measures them.
     """
 
     velocity_floor_m_s: float = 0.02
@@ -99,10 +106,13 @@ class ModelError:
     depth_rel: float = 0.1
     corr_length_m: float = 300.0
     corr_time_s: float = 900.0
+    corr_map: float = 0.0
+    corr_local: float = 1.0
 
     def __post_init__(self) -> None:
         for name in (
-            "velocity_floor_m_s", "velocity_rel", "depth_floor_m", "depth_rel",
+            "velocity_floor_m_s", "velocity_rel", "depth_floor_m", "depth_rel", "corr_map",
+            "corr_local",
         ):  # fmt: skip
             v = float(getattr(self, name))
             if not (np.isfinite(v) and v >= 0):
@@ -111,6 +121,11 @@ class ModelError:
             v = float(getattr(self, name))
             if not (np.isfinite(v) and v > 0):
                 raise InputError(f"model error {name} must be finite and > 0, got {v}")
+        if self.corr_map + self.corr_local > 1.0 + 1e-9:
+            raise InputError(
+                f"model error corr_map + corr_local must be <= 1, got "
+                f"{self.corr_map} + {self.corr_local}"
+            )
 
     def sd(self, kind: NDArray[np.int64], value: NDArray[np.float64]) -> NDArray[np.float64]:
         """(n,) error standard deviation of observables of ``kind`` (0 vx, 1 vy, 2 depth)."""
@@ -119,6 +134,12 @@ class ModelError:
         dep = np.hypot(self.depth_floor_m, self.depth_rel * v)
         return np.where(np.asarray(kind) == 2, dep, vel)
 
+    def correlation(self, d2: NDArray[np.float64], dt: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Correlation of two errors of one kind at squared distance ``d2`` and lag ``dt``
+        (off the diagonal: the independent part is not in it)."""
+        space = self.corr_map + self.corr_local * np.exp(-0.5 * d2 / self.corr_length_m**2)
+        return np.asarray(space * np.exp(-np.abs(dt) / self.corr_time_s))
+
     def covariance(
         self,
         kind: NDArray[np.int64],
@@ -126,11 +147,11 @@ class ModelError:
         time_s: NDArray[np.float64],
         sd: NDArray[np.float64],
     ) -> NDArray[np.float64]:
-        """(n, n) covariance of the model errors of n observables (module docstring)."""
+        """(n, n) covariance of the model errors of n observables (class docstring)."""
         d2 = ((xy_m[:, None, :] - xy_m[None, :, :]) ** 2).sum(axis=-1)
         dt = np.abs(time_s[:, None] - time_s[None, :])
-        rho = np.exp(-0.5 * d2 / self.corr_length_m**2 - dt / self.corr_time_s)
-        rho *= kind[:, None] == kind[None, :]
+        rho = self.correlation(d2, dt) * (kind[:, None] == kind[None, :])
+        rho[np.diag_indices_from(rho)] = 1.0
         return np.asarray(rho * np.outer(sd, sd))
 
 
@@ -412,8 +433,7 @@ def fit_local(
         )
     x = np.column_stack([np.ones(len(pts)), pts - c[None]])  # (n, k + 1)
     flat = out.reshape(len(pts), -1)
-    sol = np.linalg.lstsq(x, flat, rcond=None)[0]
-    beta = np.asarray(sol, dtype=np.float64)  # (k + 1, F)
+    beta = np.linalg.pinv(x) @ flat  # (k + 1, F): least squares, the small design inverted once
     resid = flat - x @ beta
     dof = max(len(pts) - k - 1, 1)
     shape = out.shape[1:]
@@ -465,7 +485,7 @@ class Posterior:
         return self.mean - CI90_Z * self.sd, self.mean + CI90_Z * self.sd
 
 
-def _error_cov(
+def error_covariance(
     reads: Reads,
     idx: NDArray[np.int64],
     kind: NDArray[np.int64],
@@ -488,7 +508,7 @@ def update_posterior(
     start: Posterior,
     *,
     iterations: int = 4,
-    tol: float = 0.1,
+    tol: float = 0.25,
     min_step: float = 0.05,
     max_step: float = 1.0,
     box: float = 4.0,
@@ -505,7 +525,7 @@ def update_posterior(
         return Posterior(np.zeros(k), np.eye(k), fit, 0, 0.0, 0, None, time.perf_counter() - t0)
     idx, kind, y, sd, bound = reads.stacked()
     # instrument + model error: fixed over the iterations (it depends on the data only)
-    r0 = _error_cov(reads, idx, kind, y, sd, np.zeros_like(y), model_error)
+    r0 = error_covariance(reads, idx, kind, y, sd, np.zeros_like(y), model_error)
     l0 = np.linalg.cholesky(r0)
 
     def objective(f: LocalFit) -> float:

@@ -78,15 +78,17 @@ def calibrate_model_error(
     grid = scenario_grid(scenario)
     k = len(scenario.priors)
     rng = np.random.default_rng([len(seeds), 4242])
-    rows: list[NDArray[np.float64]] = []  # columns: kind, x, y, flood t, model, error
-    for seed in seeds:
+    rows: list[NDArray[np.float64]] = []  # kind, x, y, flood t, model, error, point, world
+    for w_i, seed in enumerate(seeds):
         xi = hidden_parameters(seed, k)
         world = World(scenario, xi, truth=truth, first_step=first, seed=seed, draft_m=draft_m)
         model = fields(xi[None])[0]  # (T, ny, nx, 3)
+        # the same points at every step: their errors over time give the correlation time
+        xy = np.column_stack([rng.uniform(0, grid.extent_m[0], points * 8),
+                              rng.uniform(0, grid.extent_m[1], points * 8)])  # fmt: skip
+        ids = w_i * xy.shape[0] + np.arange(xy.shape[0])
         for s in range(steps):
             t = first + s  # its reads are at output time T[t]: world fields index t + 1
-            xy = np.column_stack([rng.uniform(0, grid.extent_m[0], points * 8),
-                                  rng.uniform(0, grid.extent_m[1], points * 8)])  # fmt: skip
             truth_f = np.stack([world.vx[t + 1], world.vy[t + 1], world.depth[t + 1]], -1)
             tv = _bilinear(truth_f, world.truth_grid.fractional_cells(xy))
             wet = np.nonzero(tv[:, 2] >= draft_m)[0][:points]
@@ -97,7 +99,7 @@ def calibrate_model_error(
             for q in range(3):
                 rows.append(np.column_stack([
                     np.full(len(wet), q), xy[wet], np.full(len(wet), ft), mv[:, q],
-                    tv[wet, q] - mv[:, q],
+                    tv[wet, q] - mv[:, q], ids[wet], np.full(len(wet), w_i),
                 ]))  # fmt: skip
     if not rows:
         raise InputError("model-error calibration: the world never has water above the draft")
@@ -110,11 +112,11 @@ def calibrate_model_error(
         floor2, rel2 = _floor_rel(val, err)
         floors.append(np.sqrt(floor2))
         rels.append(np.sqrt(rel2))
-    length, tcorr = _correlation(arr, floors, rels)
+    share_map, share_local, length, tcorr = _correlation(arr, floors, rels)
     me = ModelError(
         velocity_floor_m_s=float(floors[0]), velocity_rel=float(rels[0]),
         depth_floor_m=float(floors[1]), depth_rel=float(rels[1]),
-        corr_length_m=length, corr_time_s=tcorr,
+        corr_length_m=length, corr_time_s=tcorr, corr_map=share_map, corr_local=share_local,
     )  # fmt: skip
     fit.update(
         velocity_rms_m_s=float(np.sqrt(np.mean(arr[arr[:, 0] < 2, 5] ** 2))),
@@ -152,8 +154,15 @@ def _floor_rel(val: NDArray[np.float64], err: NDArray[np.float64]) -> tuple[floa
 
 def _correlation(
     arr: NDArray[np.float64], floors: list[float], rels: list[float]
-) -> tuple[float, float]:
-    """Correlation length (m) and time (s) of the standardised model errors."""
+) -> tuple[float, float, float, float]:
+    """(map-wide share, local share, length m, time s) of the standardised errors' correlation.
+
+    In space from pairs of one world and one step (binned by distance, the
+    shares by non-negative least squares for each candidate length); in time
+    from the same point of one world at two steps.
+    """
+    from scipy.optimize import nnls
+
     sd = np.where(
         arr[:, 0] == 2,
         np.hypot(floors[1], rels[1] * np.abs(arr[:, 4])),
@@ -162,17 +171,48 @@ def _correlation(
     z = arr[:, 5] / np.maximum(sd, 1e-12)
     rng = np.random.default_rng(5)
     n = len(z)
-    i = rng.integers(n, size=200_000)
-    j = rng.integers(n, size=200_000)
-    same = (arr[i, 0] == arr[j, 0]) & (i != j)
-    i, j = i[same], j[same]
+    i = rng.integers(n, size=600_000)
+    j = rng.integers(n, size=600_000)
+    ok = (arr[i, 0] == arr[j, 0]) & (arr[i, 7] == arr[j, 7]) & (arr[i, 3] == arr[j, 3]) & (i != j)
+    i, j = i[ok], j[ok]
     d = np.hypot(arr[i, 1] - arr[j, 1], arr[i, 2] - arr[j, 2])
-    dt = np.abs(arr[i, 3] - arr[j, 3])
     prod = z[i] * z[j]
-    # correlation at small time lags as a function of distance, then at small distances over time
-    length = _fit_scale(d[dt < 1.0], prod[dt < 1.0], gaussian=True, default=300.0)
-    tcorr = _fit_scale(dt[d < 0.3 * length], prod[d < 0.3 * length], gaussian=False, default=900.0)
-    return length, tcorr
+    edges = np.quantile(d, np.linspace(0, 1, 21)) if len(d) else np.zeros(1)
+    centres, corr, count = [], [], []
+    for lo, hi in pairwise(edges):
+        sel = (d >= lo) & (d < hi)
+        if sel.sum() >= 20:
+            centres.append(float(d[sel].mean()))
+            corr.append(float(prod[sel].mean()))
+            count.append(float(sel.sum()))
+    share_map, share_local, length = 0.0, 1.0, 300.0
+    if len(centres) >= 3:
+        lc, cc, wt = np.array(centres), np.array(corr), np.sqrt(np.array(count))
+        best = np.inf
+        for scale in np.geomspace(20.0, max(lc.max(), 100.0), 120):
+            a = np.column_stack([np.ones_like(lc), np.exp(-0.5 * (lc / scale) ** 2)])
+            w, res = nnls(a * wt[:, None], cc * wt)
+            if res < best:
+                best, share_map, share_local, length = res, w[0], w[1], float(scale)
+        total = share_map + share_local
+        if total > 1.0:
+            share_map, share_local = share_map / total, share_local / total
+    # in time: the same point at two steps
+    order = np.lexsort((arr[:, 3], arr[:, 0], arr[:, 6]))
+    key = arr[order][:, [6, 0]]
+    lags, prods = [], []
+    for lag in range(1, 64):
+        a_, b_ = order[:-lag], order[lag:]
+        same = (key[:-lag] == key[lag:]).all(axis=1)
+        if not same.any():
+            break
+        lags.append(np.abs(arr[b_[same], 3] - arr[a_[same], 3]))
+        prods.append(z[a_[same]] * z[b_[same]])
+    tcorr = 900.0
+    if lags:
+        tcorr = _fit_scale(np.concatenate(lags), np.concatenate(prods), gaussian=False,
+                           default=900.0)  # fmt: skip
+    return float(share_map), float(share_local), length, tcorr
 
 
 def _fit_scale(

@@ -50,7 +50,7 @@ def test_bundled_scenarios_load() -> None:
     assert c.parameter_names == ("rain_rate", "cloud_x", "cloud_y", "manning")
     stds = {p.name: p.std / p.mean for p in c.priors}
     assert all(v == pytest.approx(0.15) for v in stds.values())
-    assert c.clouds[0].rate_mm_h == 290.0 and c.duration_s == 1800.0
+    assert c.clouds[0].rate_mm_h == 290.0 and c.duration_s == 3150.0 and c.sensing_start_s == 1350.0
     b = load_scenario("bigtujunga")
     assert b.terrain.shape == (200, 200) and b.terrain.dx == pytest.approx(30.0)
     assert b.terrain.crs == "EPSG:32611"
