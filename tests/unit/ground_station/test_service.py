@@ -65,3 +65,40 @@ def test_positions_are_used_and_a_drifter_off_the_map_is_stored_not_used(
     assert np.allclose(by_cell[(5, 5)], [5.0, 5.0])
     assert ny > 10
     ground.close()
+
+
+def test_the_posterior_estimate_carries_intervals_and_the_local_surrogate(
+    tmp_path: Path, database: Path
+) -> None:
+    """With the scenario the ground estimates on the flood model: a 90 % interval per
+    parameter, the local surrogate for the planners, and a stranded drifter's depth only."""
+    bus = MemoryBus()
+    store = SQLiteStore(tmp_path / "ground.sqlite", MISSION)
+    cfg = GroundConfig(estimate_period_s=0.0, calibration_seeds=2, local_steps=4)
+    ground = GroundStation(
+        bus.transport("ground", mission=MISSION, role="ground"), store, database, cfg,
+        scenario=load_scenario("canyon"), clock=lambda: 1000.0,
+    )  # fmt: skip
+    assert ground.posterior is not None
+    ground.start()
+    dx, dy = abs(ground.db.grid.dx_m), abs(ground.db.grid.dy_m)
+    uav = bus.transport("uav1", mission=MISSION)
+    key = measurement_key(MISSION, "uav1")
+    wet = _measurement(0, (25, 20), 20.5 * dx, 25.5 * dy)
+    uav.publish_reliable(key, Measurement(**{**wet.__dict__, "depth_m": 0.12,
+                                            "depth_error_m": 0.02}))  # fmt: skip
+    dry = _measurement(1, (2, 20), 20.5 * dx, 2.5 * dy)
+    uav.publish_reliable(key, Measurement(**{**dry.__dict__, "depth_m": 0.01,
+                                            "depth_error_m": 0.02, "stranded": True}))  # fmt: skip
+    assert ground.tick()
+    est = ground.estimate
+    assert est is not None and est.n_measurements == 2
+    assert est.local_jacobian is not None and est.local_error is not None
+    assert est.local_jacobian.shape == (4, ground.db.grid.ny, ground.db.grid.nx, 3, 4)
+    assert est.credible_lower is not None and est.credible_upper is not None
+    assert (est.credible_lower < est.xi).all() and (est.xi < est.credible_upper).all()
+    assert est.first_step == 12
+    # 2 velocity components of the wet read, its depth, and the stranded one's depth only
+    assert ground.posterior.posterior.n_obs == 4
+    sd = np.sqrt(np.diag(est.cov))
+    assert (sd < 1.0).all()  # the reads informed the prior
