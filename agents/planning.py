@@ -79,6 +79,9 @@ class StepPlanner:
     draft_m : float
         The drifters' draft: no drop planned where the water is predicted
         shallower (:func:`swarm.sensing.local.dry_mask`).
+    drift_s : float
+        A drifter's drift before its read (the step's last ``tau_s``): no
+        drop where it would float off the map by then.
     certify : str
         ``"cvxpy"``, ``"fw"`` or ``"off"`` (``"auto"`` resolved by :func:`resolve_certify`).
     worker, post : callable
@@ -88,7 +91,7 @@ class StepPlanner:
     def __init__(
         self, agent_id: str, *, horizon: int, criterion: str, radius_m: float,
         min_separation_m: float, measurement: MeasurementModel, certify: str,
-        worker: Worker, post: Post, draft_m: float = 0.05,
+        worker: Worker, post: Post, draft_m: float = 0.05, drift_s: float = 0.0,
     ) -> None:  # fmt: skip
         if certify not in CERTIFY_CHOICES or certify == "auto":
             raise SwarmError(
@@ -99,6 +102,7 @@ class StepPlanner:
         self.radius_m, self.min_separation_m = float(radius_m), float(min_separation_m)
         self.measurement = measurement
         self.draft_m = float(draft_m)
+        self.drift_s = float(drift_s)
         self.certify = certify
         self._post = post
         # certificates run on one thread of their own (joined on close: a solver thread
@@ -119,7 +123,7 @@ class StepPlanner:
                 delta_m_s=cfg.velocity_error_m_s, depth_error_m=cfg.depth_error_m
             ),
             certify=resolve_certify(cfg.certify, cfg.time_scale), worker=worker, post=post,
-            draft_m=cfg.draft_m,
+            draft_m=cfg.draft_m, drift_s=cfg.tau_s,
         )  # fmt: skip
 
     def _settings(self, *, certify: bool) -> PlanSettings:
@@ -141,7 +145,8 @@ class StepPlanner:
         """
         settings = self._settings(certify=False)
         wet = plan_wet_step(sur, posterior, starts, settings, step=db_step, spacing=spacing,
-                            measurement=self.measurement, draft_m=self.draft_m)  # fmt: skip
+                            measurement=self.measurement, draft_m=self.draft_m,
+                            drift_s=self.drift_s)  # fmt: skip
         plan = wet.plan
         if plan is None:
             return wet

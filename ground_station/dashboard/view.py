@@ -224,6 +224,11 @@ class MissionView:
             "sd": [_r(v, 4) for v in sd],
             "lower": [_r(v, 4) if np.isfinite(v) else None for v in lo],
             "upper": [_r(v, 4) if np.isfinite(v) else None for v in hi],
+            # each parameter's 90 % credible interval (the posterior's; else mean +- 1.645 SD)
+            "ci_lo": [_r(v, 4) for v in (msg.credible_lower if msg.credible_lower is not None
+                                          else msg.xi - 1.6449 * sd)],
+            "ci_hi": [_r(v, 4) for v in (msg.credible_upper if msg.credible_upper is not None
+                                          else msg.xi + 1.6449 * sd)],
             "criterion": None if criterion is None or not np.isfinite(criterion) else
             float(f"{criterion:.5g}"),
         }  # fmt: skip

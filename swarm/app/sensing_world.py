@@ -41,7 +41,7 @@ from swarm.pce.database import CoefficientDatabase
 from swarm.pce.grid import GridInfo
 from swarm.sensing.conditioned import ConditionedSurrogate
 from swarm.sensing.design import criterion as design_criterion
-from swarm.sensing.local import LocalSurrogate, plan_wet_step, towards_water
+from swarm.sensing.local import LocalSurrogate, exit_mask, plan_wet_step, towards_water
 from swarm.sensing.local import dry_mask as local_dry_mask
 from swarm.sensing.measurement import MeasurementModel
 from swarm.sensing.model import FieldSurrogate
@@ -202,6 +202,7 @@ class _WorldRun:
         pb = self.pb
         sur = self._surrogate(t)
         dry = local_dry_mask(sur, self.post.mean, self.post.cov, range(t, t + 1), pb.draft_m)
+        dry |= exit_mask(sur, self.post.mean, range(t, t + 1), pb.tau_s, pb.grid.spacing)
         out: list[NDArray[np.int64] | None] = [None] * pb.agents
         if self.method in ("planned", "paper"):
             crit = pb.criterion if self.method == "planned" else "paper"
@@ -216,6 +217,7 @@ class _WorldRun:
             wet = plan_wet_step(
                 plan_sur, (self.post.mean, self.post.cov), pos, settings, step=t,
                 spacing=pb.grid.spacing, measurement=self._measurement(), draft_m=pb.draft_m,
+                drift_s=pb.tau_s,
                 past_rows=self._past_rows() if crit == "paper" else None,
             )  # fmt: skip
             self._moves = wet.moves
@@ -453,11 +455,9 @@ def build_world_problem(
         draft_m=cfg.draft_m,
     )  # fmt: skip
     pb.model_error = me
-    info["model_error"] = {
-        "velocity_floor_m_s": me.velocity_floor_m_s, "velocity_rel": me.velocity_rel,
-        "depth_floor_m": me.depth_floor_m, "depth_rel": me.depth_rel,
-        "corr_length_m": me.corr_length_m, "corr_time_s": me.corr_time_s,
-    }  # fmt: skip
+    import dataclasses
+
+    info["model_error"] = dataclasses.asdict(me)
     return pb, info
 
 

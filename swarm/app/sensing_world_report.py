@@ -27,7 +27,9 @@ def world_markdown(res: dict[str, Any]) -> str:
         f"model error (calibrated on {len(res['calibration']['seeds'])} other worlds): "
         f"velocity {me['velocity_floor_m_s']:.3g} m/s + {100 * me['velocity_rel']:.3g} %, "
         f"depth {me['depth_floor_m']:.3g} m + {100 * me['depth_rel']:.3g} %, "
-        f"correlation {me['corr_length_m']:.0f} m, {me['corr_time_s']:.0f} s",
+        f"correlation: {100 * me.get('corr_map', 0.0):.0f} % map-wide, "
+        f"{100 * me.get('corr_local', 1.0):.0f} % over {me['corr_length_m']:.0f} m; "
+        f"{me['corr_time_s']:.0f} s in time",
         "",
         "| method | param RMSE (prior SD) | trace cov | 90 % CI coverage | set-membership width "
         "| paper's eq. 9 | stranded | below draft | no drop |",

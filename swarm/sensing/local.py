@@ -10,8 +10,9 @@ the interface of :class:`~swarm.sensing.model.VelocitySurrogate`, so
 and the experiment: no drop where the predicted depth, with its uncertainty,
 is below the drifter's draft (:func:`dry_mask`: ``h - 1.28 sd < draft``, 90 %
 one-sided, at every step of the horizon; where that leaves a UAV nothing in
-reach, at the first step only); a UAV with no wet cell in reach at all is
-left out of the plan (it repositions without dropping).
+reach, at the first step only), nor where the drifter would float off the
+map before its read (:func:`exit_mask`); a UAV with no wet cell in reach at
+all is left out of the plan (it repositions without dropping).
 """
 
 from __future__ import annotations
@@ -27,7 +28,15 @@ from swarm.sensing.model import FieldSurrogate
 from swarm.sensing.reachable import reachable_cells
 from swarm.sensing.step import PlanSettings, StepPlan, plan_step
 
-__all__ = ["Z90", "LocalSurrogate", "WetPlan", "dry_mask", "plan_wet_step", "towards_water"]
+__all__ = [
+    "Z90",
+    "LocalSurrogate",
+    "WetPlan",
+    "dry_mask",
+    "exit_mask",
+    "plan_wet_step",
+    "towards_water",
+]
 
 #: One-sided 90 % quantile of a Gaussian: the draft rule's confidence.
 Z90 = 1.2815515655446004
@@ -155,6 +164,39 @@ def dry_mask(
     return dry
 
 
+def exit_mask(
+    sur: FieldSurrogate,
+    xi: ArrayLike,
+    steps: range,
+    drift_s: float,
+    spacing: tuple[float, float],
+) -> NDArray[np.bool_]:
+    """(ny, nx) cells whose drifter is predicted to leave the map before it is read.
+
+    A drifter dropped at a cell's centre moves about ``v drift_s`` before its
+    read (``v``: the velocity at ``xi``); one that ends beyond the map's edge
+    (with half a cell of margin) floats out and its read says nothing the
+    model can use.
+    """
+    _, ny, nx = sur.shape
+    out = np.zeros((ny, nx), dtype=bool)
+    if not drift_s > 0:
+        return out
+    hx, hy = spacing
+    cells = np.indices((ny, nx)).reshape(2, -1).T
+    x0 = (cells[:, 1] + 0.5) * hx
+    y0 = (cells[:, 0] + 0.5) * hy
+    lo = getattr(sur, "first", 0)
+    for st in steps:
+        if not lo <= st < sur.shape[0]:
+            continue
+        v, _ = sur.at(xi, st, cells)
+        x, y = x0 + v[:, 0] * drift_s, y0 + v[:, 1] * drift_s
+        gone = (x < 0.5 * hx) | (x > (nx - 0.5) * hx) | (y < 0.5 * hy) | (y > (ny - 0.5) * hy)
+        out |= gone.reshape(ny, nx)
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class WetPlan:
     """A team's plan under the draft rule.
@@ -224,13 +266,16 @@ def plan_wet_step(
     spacing: tuple[float, float],
     measurement: MeasurementModel,
     draft_m: float,
+    drift_s: float = 0.0,
     past_rows: NDArray[np.float64] | None = None,
 ) -> WetPlan:
     """The mission's planning step under the draft rule (module docstring).
 
     ``sur`` is the estimate's :class:`LocalSurrogate` or, before there is one
     for this step, the global :class:`~swarm.sensing.model.VelocitySurrogate`;
-    ``posterior`` is (mean, covariance) of the normalised parameters.
+    ``posterior`` is (mean, covariance) of the normalised parameters. With
+    ``drift_s`` > 0, cells whose drifter would float off the map in that time
+    before its read are kept out too (:func:`exit_mask`).
 
     Raises
     ------
@@ -243,6 +288,7 @@ def plan_wet_step(
     info = 0.5 * (info + info.T)
     h = max(1, min(int(settings.horizon), sur.shape[0] - int(step)))
     first_dry = dry_mask(sur, xi, cov, range(step, step + 1), draft_m)
+    first_dry |= exit_mask(sur, xi, range(step, step + 1), drift_s, spacing)
     able = np.array([_in_reach(c, settings, spacing, first_dry) for c in starts], dtype=bool)
     moves = np.array(
         [c if ok else towards_water(c, settings.radius_m, spacing, first_dry)
@@ -252,7 +298,7 @@ def plan_wet_step(
     if not able.any():
         return WetPlan(able=able, plan=None, dry=first_dry, moves=moves)
     for steps in (range(step, step + h), range(step, step + 1)):
-        dry = dry_mask(sur, xi, cov, steps, draft_m)
+        dry = dry_mask(sur, xi, cov, steps, draft_m) | exit_mask(sur, xi, steps, drift_s, spacing)
         try:
             plan = plan_step(
                 sur, (np.asarray(xi, dtype=np.float64), info), starts[able],

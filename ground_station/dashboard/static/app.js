@@ -402,20 +402,20 @@ function drawParams() {
   const tOf = (e, i) => (e.mission_s !== null && e.mission_s !== undefined ? e.mission_s : i * 90);
   pri.forEach((p, k) => {
     const conv = (xi) => (xi === null || xi === undefined ? null : p.mean + p.std * xi);
-    const pts = est.map((e, i) => ({ t: tOf(e, i), v: conv(e.xi[k]), lo: conv(e.xi[k] - 2 * e.sd[k]), hi: conv(e.xi[k] + 2 * e.sd[k]),
+    const pts = est.map((e, i) => ({ t: tOf(e, i), v: conv(e.xi[k]), lo: conv(e.ci_lo[k]), hi: conv(e.ci_hi[k]),
       blo: conv(e.lower[k]), bhi: conv(e.upper[k]) }));
     const last = pts[pts.length - 1];
     const title = document.createElement("div");
     title.className = "ptitle";
     const truth = S.snap.truth ? conv(S.snap.truth[k]) : null;
     title.innerHTML = `${p.name} <small>${p.unit || ""}</small>: <b>${last ? last.v.toPrecision(4) : "-"}</b>` +
-      (last ? ` <small>± ${(2 * p.std * est[est.length - 1].sd[k]).toPrecision(2)} (2σ); prior ${p.mean.toPrecision(4)} ± ${(2 * p.std).toPrecision(2)}</small>` : "") +
+      (last ? ` <small>90 % interval ${last.lo.toPrecision(4)} – ${last.hi.toPrecision(4)}, SD ${(p.std * est[est.length - 1].sd[k]).toPrecision(2)}; prior ${p.mean.toPrecision(4)} ± ${p.std.toPrecision(2)} (SD)</small>` : "") +
       (truth !== null ? ` <small style="color:#f85149">truth ${truth.toPrecision(4)}</small>` : "");
     box.append(title);
     chart(box, pts, { prior: [p.mean - 2 * p.std, p.mean, p.mean + 2 * p.std], truth });
   });
   const note = document.createElement("small");
-  note.textContent = "blue: estimate ± 2σ · amber: set-membership bounds · grey: prior ± 2σ" + (S.snap.truth ? " · red: truth (simulation)" : "");
+  note.textContent = "blue: estimate and its 90 % credible interval · amber: set-membership bounds · grey: prior ± 2σ" + (S.snap.truth ? " · red: truth (simulation)" : "");
   box.append(note);
   const c = $("crit");
   c.replaceChildren();
