@@ -101,7 +101,8 @@ def _es_mda(
     from swarm.sensing.inverse import bilinear_stencil
 
     idx, kind, y, sd, _ = reads.stacked()
-    r = me.covariance(kind, reads.xy_m[idx], reads.time_s[idx], me.sd(kind, y))
+    ms = me.sd(kind, y, reads.steps[idx], reads.pos[idx])
+    r = me.covariance(kind, reads.xy_m[idx], reads.time_s[idx], ms)
     r[np.diag_indices_from(r)] += sd * sd
     rng = np.random.default_rng([seed, 17])
     ens = rng.standard_normal((members, k))
@@ -181,7 +182,7 @@ def run(seeds: int, members: int) -> dict[str, Any]:
         "machine": platform.processor() or platform.machine(),
         "seeds": seeds,
         "members": members,
-        "model_error": dataclasses.asdict(me),
+        "model_error": {k: v for k, v in dataclasses.asdict(me).items() if k != "sd_map"},
         "records": out,
         "medians": med,
         "rmse_ratio_es_mda_over_posterior": med["es-mda"]["rmse"] / med["posterior"]["rmse"],

@@ -81,7 +81,7 @@ class ConditionedSurrogate:
         self._kind = kind
         self._xy = reads.xy_m[idx]
         self._t = reads.time_s[idx]
-        self._msd = model_error.sd(kind, y)
+        self._msd = model_error.sd(kind, y, reads.steps[idx], reads.pos[idx])
 
     def _condition(
         self, step: int, cells: ArrayLike, q: int, jac: NDArray[np.float64],
@@ -97,7 +97,7 @@ class ConditionedSurrogate:
         same = self._kind == q
         d2 = ((xy[:, None, :] - self._xy[None, same, :]) ** 2).sum(-1)
         rho = self.me.correlation(d2, np.abs(t - self._t[same])[None])
-        cand_sd = self.me.sd(np.full(len(c), q), value)
+        cand_sd = self.me.sd(np.full(len(c), q), value, np.full(len(c), int(step)), c)
         kmat = np.zeros((len(c), len(self._kind)))
         kmat[:, same] = rho * cand_sd[:, None] * self._msd[same][None]
         wk = np.linalg.solve(self._chol, kmat.T)  # L^-1 k, (m, n)

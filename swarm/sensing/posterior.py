@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -81,7 +81,7 @@ CI90_Z = 1.6448536269514722
 KINDS = ("vx", "vy", "depth")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ModelError:
     """The flood model's error against the flood, per observable (standard deviations).
 
@@ -108,8 +108,19 @@ class ModelError:
     corr_time_s: float = 900.0
     corr_map: float = 0.0
     corr_local: float = 1.0
+    #: (S, ny, nx, 3) error SD per cell, step and kind (vx, vy, depth), from database step
+    #: ``map_first`` on; where given it replaces the floor and relative parts
+    sd_map: NDArray[np.float64] | None = field(default=None, repr=False, compare=False)
+    map_first: int = 0
 
     def __post_init__(self) -> None:
+        if self.sd_map is not None:
+            m = np.asarray(self.sd_map, dtype=np.float64)
+            if m.ndim != 4 or m.shape[-1] != 3 or not (np.isfinite(m).all() and (m > 0).all()):
+                raise InputError(
+                    f"model error sd_map must be (S, ny, nx, 3), finite, > 0: {m.shape}"
+                )
+            object.__setattr__(self, "sd_map", m)
         for name in (
             "velocity_floor_m_s", "velocity_rel", "depth_floor_m", "depth_rel", "corr_map",
             "corr_local",
@@ -127,12 +138,44 @@ class ModelError:
                 f"{self.corr_map} + {self.corr_local}"
             )
 
-    def sd(self, kind: NDArray[np.int64], value: NDArray[np.float64]) -> NDArray[np.float64]:
-        """(n,) error standard deviation of observables of ``kind`` (0 vx, 1 vy, 2 depth)."""
-        v = np.abs(np.asarray(value, dtype=np.float64))
+    def sd(
+        self,
+        kind: ArrayLike,
+        value: ArrayLike,
+        step: ArrayLike | None = None,
+        pos: ArrayLike | None = None,
+    ) -> NDArray[np.float64]:
+        """(n,) error SD of observables of ``kind`` (0 vx, 1 vy, 2 depth) of ``value``.
+
+        With a map and the observables' database ``step`` and ``pos`` ((row,
+        col) in cell-centre units): the map, read bilinearly (its nearest step
+        outside its range).
+        """
+        k = np.asarray(kind).reshape(-1)
+        if self.sd_map is not None and step is not None and pos is not None:
+            from swarm.sensing.inverse import bilinear_stencil
+
+            m = self.sd_map
+            st = np.clip(np.asarray(step, dtype=np.int64).reshape(-1) - self.map_first, 0,
+                         m.shape[0] - 1)  # fmt: skip
+            p = np.asarray(pos, dtype=np.float64).reshape(-1, 2)
+            corners, w = bilinear_stencil(p, m.shape[1], m.shape[2])
+            vals = m[st[:, None], corners[..., 0], corners[..., 1], k[:, None]]
+            return np.asarray((w * vals).sum(axis=1))
+        v = np.abs(np.asarray(value, dtype=np.float64)).reshape(-1)
         vel = np.hypot(self.velocity_floor_m_s, self.velocity_rel * v)
         dep = np.hypot(self.depth_floor_m, self.depth_rel * v)
-        return np.where(np.asarray(kind) == 2, dep, vel)
+        return np.where(k == 2, dep, vel)
+
+    def sd_field(self, values: NDArray[np.float64], first: int) -> NDArray[np.float64]:
+        """(L, ny, nx, 3) error SD of fields ``values`` of database steps ``first ..``."""
+        shape = values.shape
+        if self.sd_map is not None and self.sd_map.shape[1:] == shape[1:]:
+            st = np.clip(np.arange(first, first + shape[0]) - self.map_first, 0,
+                         self.sd_map.shape[0] - 1)  # fmt: skip
+            return np.asarray(self.sd_map[st])
+        kind = np.broadcast_to(np.arange(3), shape).ravel()
+        return self.sd(kind, values.ravel()).reshape(shape)
 
     def correlation(self, d2: NDArray[np.float64], dt: NDArray[np.float64]) -> NDArray[np.float64]:
         """Correlation of two errors of one kind at squared distance ``d2`` and lag ``dt``
@@ -361,9 +404,7 @@ class LocalFit:
         jac = self.jac[first:last]
         vals = self.values[first:last] + jac @ (x - self.centre)
         res = self.residual_sd[first:last]
-        kind = np.broadcast_to(np.arange(3), res.shape).ravel()
-        model = model_error.sd(kind, vals.ravel()).reshape(res.shape)
-        return LocalSurrogate(x, first, vals, jac, np.hypot(res, model))
+        return LocalSurrogate(x, first, vals, jac, np.hypot(res, model_error.sd_field(vals, first)))
 
     def database(
         self, template: CoefficientDatabase, model_error: ModelError | None = None
@@ -388,8 +429,7 @@ class LocalFit:
             coef[name] = np.concatenate([c0[None], j])
             e = self.residual_sd[..., q]
             if model_error is not None:
-                kind = np.full(e.size, q)
-                e = np.hypot(e, model_error.sd(kind, self.values[..., q].ravel()).reshape(e.shape))
+                e = np.hypot(e, model_error.sd_field(self.values, 0)[..., q])
             maps[name] = e
         return CoefficientDatabase(
             grid=template.grid, times_s=template.times_s, priors=template.priors, order=1,
@@ -495,7 +535,7 @@ def error_covariance(
     model_error: ModelError,
 ) -> NDArray[np.float64]:
     """Full error covariance of the observables: instrument + fit residual + model error."""
-    ms = model_error.sd(kind, val)
+    ms = model_error.sd(kind, val, reads.steps[idx], reads.pos[idx])
     r = model_error.covariance(kind, reads.xy_m[idx], reads.time_s[idx], ms)
     r[np.diag_indices_from(r)] += sd * sd + fit_sd * fit_sd
     return r
@@ -568,7 +608,7 @@ def update_posterior(
     else:
         mean = fit.centre.copy()  # out of iterations: the last verified point
     pred, h, fsd = fit.predict(fit.centre, reads, kind, idx)
-    ms = model_error.sd(kind, y)
+    ms = model_error.sd(kind, y, reads.steps[idx], reads.pos[idx])
     membership = set_membership(h, y - pred + h @ fit.centre, bound + 3.0 * (ms + fsd), box=box)
     return Posterior(
         mean=mean, cov=cov, fit=fit, iterations=refits, objective=best, n_obs=len(y),

@@ -79,6 +79,10 @@ def calibrate_model_error(
     k = len(scenario.priors)
     rng = np.random.default_rng([len(seeds), 4242])
     rows: list[NDArray[np.float64]] = []  # kind, x, y, flood t, model, error, point, world
+    # per cell: squared errors of the truth at the cell centre against the model's cell
+    sq = np.zeros((steps, grid.ny, grid.nx, 3))
+    count = np.zeros((steps, grid.ny, grid.nx))
+    centres = grid.centres_m(np.indices((grid.ny, grid.nx)).reshape(2, -1).T)
     for w_i, seed in enumerate(seeds):
         xi = hidden_parameters(seed, k)
         world = World(scenario, xi, truth=truth, first_step=first, seed=seed, draft_m=draft_m)
@@ -96,6 +100,11 @@ def calibrate_model_error(
                 continue
             mv = _bilinear(model[t], grid.fractional_cells(xy[wet]))
             ft = float(world.times_s[t + 1])
+            tc = _bilinear(truth_f, world.truth_grid.fractional_cells(centres))
+            tc = tc.reshape(grid.ny, grid.nx, 3)
+            here = tc[..., 2] >= draft_m
+            sq[s][here] += (tc[here] - model[t][here]) ** 2
+            count[s] += here
             for q in range(3):
                 rows.append(np.column_stack([
                     np.full(len(wet), q), xy[wet], np.full(len(wet), ft), mv[:, q],
@@ -112,12 +121,23 @@ def calibrate_model_error(
         floor2, rel2 = _floor_rel(val, err)
         floors.append(np.sqrt(floor2))
         rels.append(np.sqrt(rel2))
-    share_map, share_local, length, tcorr = _correlation(arr, floors, rels)
-    me = ModelError(
+    base = ModelError(
         velocity_floor_m_s=float(floors[0]), velocity_rel=float(rels[0]),
         depth_floor_m=float(floors[1]), depth_rel=float(rels[1]),
-        corr_length_m=length, corr_time_s=tcorr, corr_map=share_map, corr_local=share_local,
     )  # fmt: skip
+    sd_map = _sd_map(sq, count, floors)
+    mapped = ModelError(sd_map=sd_map, map_first=first)
+    pos = grid.fractional_cells(arr[:, 1:3])
+    step_of = first + np.rint((arr[:, 3] - arr[:, 3].min()) / scenario.output_dt_s).astype(int)
+    sd = mapped.sd(arr[:, 0].astype(int), arr[:, 4], step_of, pos)
+    share_map, share_local, length, tcorr = _correlation(arr, sd)
+    me = ModelError(
+        velocity_floor_m_s=base.velocity_floor_m_s, velocity_rel=base.velocity_rel,
+        depth_floor_m=base.depth_floor_m, depth_rel=base.depth_rel,
+        corr_length_m=length, corr_time_s=tcorr, corr_map=share_map, corr_local=share_local,
+        sd_map=sd_map, map_first=first,
+    )  # fmt: skip
+    fit["standardised_rms"] = float(np.sqrt(np.mean((arr[:, 5] / sd) ** 2)))
     fit.update(
         velocity_rms_m_s=float(np.sqrt(np.mean(arr[arr[:, 0] < 2, 5] ** 2))),
         depth_rms_m=float(np.sqrt(np.mean(arr[arr[:, 0] == 2, 5] ** 2))),
@@ -152,8 +172,27 @@ def _floor_rel(val: NDArray[np.float64], err: NDArray[np.float64]) -> tuple[floa
     return float(coef[0]), float(coef[1])
 
 
+def _sd_map(
+    sq: NDArray[np.float64], count: NDArray[np.float64], floors: list[float]
+) -> NDArray[np.float64]:
+    """(S, ny, nx, 3) RMS error per cell, step and kind, pooled over 3 x 3 cells and 5 steps.
+
+    Cells never wet in a calibration world get the global floor; every value
+    is at least half of it (a cell's few samples can be small by chance).
+    """
+    from scipy.ndimage import uniform_filter
+
+    num = uniform_filter(sq, size=(5, 3, 3, 1), mode="nearest")
+    den = uniform_filter(count, size=(5, 3, 3), mode="nearest")[..., None]
+    floor = np.array([floors[0], floors[0], floors[1]])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rms = np.sqrt(num / den)
+    rms = np.where(den * 45 >= 3, rms, floor)  # under 3 samples pooled: the floor
+    return np.asarray(np.maximum(np.nan_to_num(rms, nan=0.0), 0.5 * floor))
+
+
 def _correlation(
-    arr: NDArray[np.float64], floors: list[float], rels: list[float]
+    arr: NDArray[np.float64], sd: NDArray[np.float64]
 ) -> tuple[float, float, float, float]:
     """(map-wide share, local share, length m, time s) of the standardised errors' correlation.
 
@@ -163,11 +202,6 @@ def _correlation(
     """
     from scipy.optimize import nnls
 
-    sd = np.where(
-        arr[:, 0] == 2,
-        np.hypot(floors[1], rels[1] * np.abs(arr[:, 4])),
-        np.hypot(floors[0], rels[0] * np.abs(arr[:, 4])),
-    )
     z = arr[:, 5] / np.maximum(sd, 1e-12)
     rng = np.random.default_rng(5)
     n = len(z)
