@@ -457,7 +457,9 @@ def build_world_problem(
     pb.model_error = me
     import dataclasses
 
-    info["model_error"] = dataclasses.asdict(me)
+    info["model_error"] = {k: v for k, v in dataclasses.asdict(me).items() if k != "sd_map"}
+    assert me.sd_map is not None
+    info["model_error"]["sd_map_median"] = np.median(me.sd_map, axis=(0, 1, 2)).tolist()
     return pb, info
 
 

@@ -90,7 +90,7 @@ def test_cli_json_and_errors(tmp_path: Path) -> None:
         assert (tmp_path / "o" / f).stat().st_size > 0
     bad = subprocess.run(
         [*cmd, "experiment", "sensing", "--steps", "30", "--database",
-         str(tmp_path / "o" / "canyon-o1-m20.h5")],
+         str(tmp_path / "o" / "canyon-o1-m20-d3150.h5")],
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert bad.returncode == 2
@@ -120,3 +120,31 @@ def test_retracking_adds_measurements(tmp_path: Path) -> None:
     per = res["records"][0]["methods"]["planned"]["per_step"]
     assert per[-1]["measurements"] > 2 * 4  # drops plus re-measured drifters
     assert all(b["a_opt"] <= a["a_opt"] for a, b in itertools.pairwise(per))
+
+
+def test_the_mission_configuration_reports_posteriors_and_bootstrap_ratios(tmp_path: Path) -> None:
+    """The default truth is the world with model error: per-step posterior SDs, the 90 %
+    intervals' coverage, strandings, the ratio intervals; JSON and files."""
+    cmd = [sys.executable, "-m", "swarm.cli"]
+    ok = subprocess.run(
+        [*cmd, "experiment", "sensing", "--agents", "2", "--seeds", "2", "--steps", "2",
+         "--order", "1", "--members", "20", "--calibration-seeds", "1", "--methods", "planned",
+         "random", "--out", str(tmp_path / "o"), "--json", "--workers", "1"],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert ok.returncode == 0, ok.stderr[-3000:]
+    out = json.loads(ok.stdout)
+    assert out["truth"] == "model-error" and out["measure"] == "velocity+depth"
+    assert out["first_step"] == 15 and out["sensing_start_s"] == 1350.0
+    for m in ("planned", "random"):
+        sd = out["methods"][m]["posterior_sd"]
+        assert len(sd) == 2 and len(sd[0]) == 4 and all(0 < v <= 1.0 for v in sd[-1])
+        assert 0.0 <= out["methods"][m]["ci90_coverage"] <= 1.0
+        assert len(out["methods"][m]["param_rmse"]) == 2
+    r = out["ratios"]["planned/random"]
+    assert r["ci90"][0] <= r["ratio"] <= r["ci90"][1]
+    me = out["calibration"]["model_error"]
+    assert me["velocity_floor_m_s"] > 0 and me["corr_length_m"] > 0
+    for f in ("table.md", "results.json", "trajectories.png", "uncertainty.png"):
+        assert (tmp_path / "o" / f).stat().st_size > 0
+    assert "posterior SD" in (tmp_path / "o" / "table.md").read_text()
