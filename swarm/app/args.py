@@ -101,6 +101,11 @@ def add_sensing_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--calibration-seeds", type=int, default=10, help="worlds the model error is measured on"
     )
+    p.add_argument(
+        "--condition-on-past", action="store_true",
+        help="planned drops valued as innovations given the past reads' correlated model "
+        "errors (swarm.sensing.conditioned; the agents do not do this yet)",
+    )  # fmt: skip
     p.add_argument("--criterion", default="a_opt", help="a_opt (default), d_opt, e_opt or paper")
     p.add_argument(
         "--methods",

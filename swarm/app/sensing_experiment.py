@@ -733,6 +733,7 @@ def run_cli(args: argparse.Namespace) -> dict[str, Any]:
         draft_m=args.draft,
         sensing_start_s=args.sensing_start,
         calibration_seeds=args.calibration_seeds,
+        extra={"condition": bool(args.condition_on_past)},
         workers=args.workers,
         retrack_m=args.retrack,
         model_error_scale=args.model_error_scale,

@@ -103,7 +103,7 @@ class WorldProblem:
     prior: Posterior
     fields: FieldsFn
     methods: tuple[str, ...]
-    condition: bool = True
+    condition: bool = False
 
     @property
     def k(self) -> int:
@@ -447,7 +447,7 @@ def build_world_problem(
         depth_error_m=cfg.depth_error_m, draft_m=cfg.draft_m,
         min_separation_m=cfg.min_separation_m, criterion=cfg.criterion,
         model_error=ModelError(), prior=prior, fields=fields, methods=cfg.method_list,
-        condition=bool(cfg.extra.get("condition", True)),
+        condition=bool(cfg.extra.get("condition", False)),
     )  # fmt: skip
     seeds = [100_000 + i for i in range(cfg.calibration_seeds)]
     me, info = calibrate_model_error(
@@ -544,6 +544,7 @@ def run_world_experiment(
         "min_separation_m": cfg.min_separation_m, "estimator": "posterior",
         "reach_radius_m": pb.radius_m, "starts": pb.starts.tolist(), "calibration": calib,
         "param_names": [p.name for p in db.priors], "methods": methods, "final": final,
+        "condition_on_past": pb.condition,
         "ratios": ratio_intervals(records, pb.methods),
         "seconds": {"start": t0, "setup": t1 - t0, "runs": t2 - t1},
         "records": records, "_pb": pb,
