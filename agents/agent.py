@@ -79,7 +79,7 @@ from agents.database import DatabaseFetch
 from agents.flight import UNIT_GRID, Flight, Leg, Worker, run_in_thread, run_inline
 from agents.modes import Command, Home, Link, Mode, StepOutcome, StepReason
 from agents.outbox import Outbox
-from agents.planning import StepPlanner, local_surrogate
+from agents.planning import StepPlanner, planning_surrogate
 from agents.progress import Courier, Progress
 from agents.report import (
     SCHEMA,
@@ -114,7 +114,7 @@ from swarm.messages import (
     PlanIntent,
 )
 from swarm.pce.database import CoefficientDatabase, GridInfo
-from swarm.sensing.model import FieldSurrogate, VelocitySurrogate
+from swarm.sensing.model import VelocitySurrogate
 from swarm.sensing.reachable import reach_radius_m
 
 __all__ = ["Agent", "AgentConfig", "run_inline"]
@@ -604,15 +604,8 @@ class Agent:
         at database step ``t`` on the posterior ``est`` (None: the model's prior), on the
         estimate's local surrogate where it holds step ``t``, else on the database's PCE.
         A UAV with no water in reach moves towards it and does not drop (:attr:`dry_steps`)."""
-        used: FieldSurrogate = sur
-        xi, cov = np.zeros(sur.k), np.eye(sur.k)
-        if est is not None and est.database_sha256 == self.db_sha:
-            xi = np.asarray(est.xi, dtype=np.float64)
-            cov = np.asarray(est.cov, dtype=np.float64)
-            local = local_surrogate(est)
-            if local is not None and local.first <= t < local.shape[0]:
-                used = local
-        wet = self.planner.solve(used, (xi, cov), starts, team, step=step, db_step=t,
+        used, posterior = planning_surrogate(sur, est, self.db_sha, t)
+        wet = self.planner.solve(used, posterior, starts, team, step=step, db_step=t,
                                  spacing=self._spacing())  # fmt: skip
         if not wet.able[team.index(self.id)]:
             self.dry_steps.add(step)
@@ -704,11 +697,10 @@ class Agent:
         assert leg is not None
         f.leg = None
         if not leg.drop:  # no water in reach: the UAV moved towards it, a drifter would strand
-            log.warning("agent %s: step %d: no cell in reach is predicted deeper than the "
-                        "draft (%g m): moved towards water, no drop", self.id, leg.step,
-                        self.cfg.draft_m)  # fmt: skip
-            self.progress.not_flown([leg.step], StepOutcome.SKIPPED, StepReason.NO_WATER,
-                                    f"no water deeper than {self.cfg.draft_m:g} m in reach")  # fmt: skip
+            why = f"no cell in reach predicted deeper than the draft ({self.cfg.draft_m:g} m)"
+            log.warning("agent %s: step %d: %s: moved towards water, no drop", self.id, leg.step,
+                        why)  # fmt: skip
+            self.progress.not_flown([leg.step], StepOutcome.SKIPPED, StepReason.NO_WATER, why)
             self._save()
             return
         if f.vehicle is not None and not f.ready:

@@ -35,6 +35,7 @@ __all__ = [
     "CERTIFY_CHOICES",
     "StepPlanner",
     "local_surrogate",
+    "planning_surrogate",
     "resolve_certify",
 ]
 
@@ -56,6 +57,24 @@ def local_surrogate(est: FloodEstimate) -> LocalSurrogate | None:
         [np.asarray(est.velocity[:n]), np.asarray(est.depth[:n])[..., None]], axis=-1
     )
     return LocalSurrogate(est.xi, est.first_step, values, est.local_jacobian, est.local_error)
+
+
+def planning_surrogate(
+    sur: FieldSurrogate, est: FloodEstimate | None, db_sha: str | None, t: int
+) -> tuple[FieldSurrogate, tuple[NDArray[np.float64], NDArray[np.float64]]]:
+    """(surrogate, (mean, covariance)) a plan at database step ``t`` is made on.
+
+    The estimate's local surrogate where it holds step ``t``, else the
+    database's ``sur``; the estimate's posterior when it is on this database,
+    else the prior N(0, I).
+    """
+    if est is None or est.database_sha256 != db_sha:
+        return sur, (np.zeros(sur.k), np.eye(sur.k))
+    posterior = (np.asarray(est.xi, dtype=np.float64), np.asarray(est.cov, dtype=np.float64))
+    local = local_surrogate(est)
+    if local is not None and local.first <= t < local.shape[0]:
+        return local, posterior
+    return sur, posterior
 
 
 def resolve_certify(certify: str, time_scale: float) -> str:

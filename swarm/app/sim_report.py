@@ -231,6 +231,39 @@ def measurement_accounting(
     }
 
 
+def estimates_per_step(
+    history: list[dict[str, Any]], steps: int, skipped: dict[str, set[int]], truth: Any
+) -> dict[str, Any]:
+    """Per planning step, the first estimate that holds every measurement of steps 0..s (a
+    skipped step measures nothing): its parameters, intervals and error against the truth."""
+    per_step: list[dict[str, Any] | None] = []
+    for s_i in range(steps):
+        need = sum(sum(1 for q in range(s_i + 1) if q not in sk) for sk in skipped.values())
+        per_step.append(next((e for e in history if e["n_measurements"] >= need), None))
+
+    def rmse(h: dict[str, Any]) -> float:
+        return float(np.sqrt(np.mean((np.asarray(h["xi"]) - truth) ** 2)))
+
+    rows = [
+        None if h is None else {
+            "version": h["version"], "n_measurements": h["n_measurements"], "xi": h["xi"],
+            "lower": h["lower"], "upper": h["upper"], "criterion": h["criterion"],
+            "rmse": rmse(h), "sd": h.get("sd"), "credible_lower": h.get("credible_lower"),
+            "credible_upper": h.get("credible_upper"),
+        }
+        for h in per_step
+    ]  # fmt: skip
+    return {
+        "per_step": rows,
+        # the PCE paper's eq. 9, reported as that: not the mission's uncertainty (docs/sensing.md)
+        "criterion_per_step": [h["criterion"] if h else None for h in per_step],
+        "rmse_per_step": [rmse(h) if h else None for h in per_step],
+        "param_rmse_per_step": [rmse(h) if h else None for h in per_step],
+        "posterior_sd_per_step": [h.get("sd") if h else None for h in per_step],
+        "ci90_holds_truth": _ci90_holds(history[-1] if history else None, truth),
+    }
+
+
 def build_report(
     args: argparse.Namespace, scenario: Any, steps: int, first: int, ground: dict[str, Any],
     world: dict[str, Any], agent_reports: dict[str, dict[str, Any]],
@@ -250,11 +283,6 @@ def build_report(
     truth = np.asarray(world.get("param_truth") or hidden_parameters(args.truth_seed, k))
     xi = np.asarray(ground.get("xi") or np.zeros_like(truth))
     history = ground.get("history", [])
-    per_step = []
-    for s_i in range(steps):
-        # the estimate once steps 0..s_i were all in (a skipped step measures nothing)
-        need = sum(sum(1 for q in range(s_i + 1) if q not in skipped[a]) for a in agent_reports)
-        per_step.append(next((e for e in history if e["n_measurements"] >= need), None))
     legs = {a: r.get("coverage", {}) for a, r in agent_reports.items()}
     return {
         "mission": args.mission,
@@ -273,35 +301,7 @@ def build_report(
         "param_estimate": xi.tolist(),
         "param_lower": ground.get("lower"),
         "param_upper": ground.get("upper"),
-        "per_step": [
-            None
-            if h is None
-            else {
-                "version": h["version"],
-                "n_measurements": h["n_measurements"],
-                "xi": h["xi"],
-                "lower": h["lower"],
-                "upper": h["upper"],
-                "criterion": h["criterion"],
-                "rmse": float(np.sqrt(np.mean((np.asarray(h["xi"]) - truth) ** 2))),
-                "sd": h.get("sd"),
-                "credible_lower": h.get("credible_lower"),
-                "credible_upper": h.get("credible_upper"),
-            }
-            for h in per_step
-        ],
-        # the PCE paper's eq. 9, reported as that: not the mission's uncertainty (docs/sensing.md)
-        "criterion_per_step": [h["criterion"] if h else None for h in per_step],
-        "rmse_per_step": [
-            float(np.sqrt(np.mean((np.asarray(h["xi"]) - truth) ** 2))) if h else None
-            for h in per_step
-        ],
-        "param_rmse_per_step": [
-            float(np.sqrt(np.mean((np.asarray(h["xi"]) - truth) ** 2))) if h else None
-            for h in per_step
-        ],
-        "posterior_sd_per_step": [h.get("sd") if h else None for h in per_step],
-        "ci90_holds_truth": _ci90_holds(history[-1] if history else None, truth),
+        **estimates_per_step(history, steps, skipped, truth),
         "param_rmse": float(np.sqrt(np.mean((xi - truth) ** 2))),
         "prior_rmse": float(np.sqrt(np.mean(truth**2))),
         "coverage_pct": _coverage_pct(

@@ -16,6 +16,12 @@ TEAM = ["uav1", "uav2", "uav3"]
 STARTS = np.array([[2, 2], [6, 9], [9, 3]], dtype=np.int64)
 
 
+def _posterior(seed: int) -> tuple[Any, Any]:
+    """The prior of test_plan_step as the (mean, covariance) the planner takes."""
+    xi, info = _prior(seed)
+    return xi, np.linalg.inv(info)
+
+
 def _planner(agent: str, certify: str, posted: list[tuple[str, Any]], worker: Any = run_inline):
     return StepPlanner(
         agent, horizon=2, criterion="a_opt", radius_m=RADIUS, min_separation_m=0.0,
@@ -26,10 +32,11 @@ def _planner(agent: str, certify: str, posted: list[tuple[str, Any]], worker: An
 
 @pytest.mark.parametrize("certify", ["cvxpy", "fw"])
 def test_the_first_member_certifies_a_greedy_plan(certify: str) -> None:
-    sur, prior = _surrogate(1), _prior(5)
+    sur, prior = _surrogate(1), _posterior(5)
     posted: list[tuple[str, Any]] = []
     first = _planner("uav1", certify, posted)
-    plan = first.solve(sur, prior, STARTS, TEAM, step=3, db_step=0, spacing=SPACING)
+    plan = first.solve(sur, prior, STARTS, TEAM, step=3, db_step=0, spacing=SPACING).plan
+    assert plan is not None
     assert plan.method == "greedy" and not plan.proven_optimal and plan.gap is None
     # the certificate comes back through the inbox (here: inline), not into the plan
     ((kind, cert),) = posted
@@ -42,16 +49,18 @@ def test_the_first_member_certifies_a_greedy_plan(certify: str) -> None:
     # another member plans the same cells and leaves the certificate to uav1
     other_posted: list[tuple[str, Any]] = []
     other = _planner("uav2", certify, other_posted)
-    again = other.solve(sur, prior, STARTS, TEAM, step=3, db_step=0, spacing=SPACING)
+    again = other.solve(sur, prior, STARTS, TEAM, step=3, db_step=0, spacing=SPACING).plan
+    assert again is not None
     np.testing.assert_array_equal(again.cells, plan.cells)
     assert other_posted == [] and other.certificates[0].error == "certified by uav1"
 
 
 def test_proven_plans_need_no_certificate_and_off_is_off() -> None:
-    sur, prior = _surrogate(1), _prior(5)
+    sur, prior = _surrogate(1), _posterior(5)
     posted: list[tuple[str, Any]] = []
     p = _planner("uav1", "cvxpy", posted)
-    plan = p.solve(sur, prior, STARTS[:2], TEAM[:2], step=0, db_step=0, spacing=SPACING)
+    plan = p.solve(sur, prior, STARTS[:2], TEAM[:2], step=0, db_step=0, spacing=SPACING).plan
+    assert plan is not None
     assert plan.proven_optimal and posted == []
     assert p.certificates[0].proven_optimal and p.certificates[0].gap == 0.0
     off = _planner("uav1", "off", posted)
@@ -60,7 +69,7 @@ def test_proven_plans_need_no_certificate_and_off_is_off() -> None:
 
 
 def test_one_certificate_at_a_time() -> None:
-    sur, prior = _surrogate(1), _prior(5)
+    sur, prior = _surrogate(1), _posterior(5)
     jobs: list[Any] = []
     posted: list[tuple[str, Any]] = []
     p = _planner("uav1", "fw", posted, worker=jobs.append)  # jobs held: still "running"
