@@ -72,7 +72,7 @@ services:
     <<: *floodswarm
     command: >-
       world --mission compose --listen tls/0.0.0.0:7450 --connect tls/ground:7447
-      --scenario canyon --truth-seed ${SEED:-0} --first-step 0 --steps ${STEPS:-20}
+      --scenario canyon --truth-seed ${SEED:-0} --first-step 15 --steps ${STEPS:-20}
       --time-scale ${SPEEDUP:-30} --start-in ${START_IN:-60} --out /data/world
       --bus-config /keys/compose/world/bus.json5 --json
     volumes: ["world-data:/data/world", "keys:/keys:ro"]
