@@ -58,7 +58,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from swarm.app.sensing_world import WORLD_TRUTHS, _advance, _lanes
+from swarm.app.sensing_world import WORLD_TRUTHS, _advance, _lanes, free_cells
 from swarm.errors import InputError, SwarmError
 from swarm.pce.grid import GridInfo
 from swarm.sensing.design import criterion as design_criterion
@@ -262,13 +262,7 @@ class _Run:
         return reachable_cells((int(cell[0]), int(cell[1])), pb.radius, pb.spacing, pb.shape)
 
     def _free(self, cells: NDArray[np.int64], taken: list[NDArray[np.int64]]) -> NDArray[np.bool_]:
-        hx, hy = self.pb.spacing
-        sep = self.pb.cfg.min_separation_m
-        ok = np.ones(len(cells), dtype=bool)
-        for o in taken:
-            d2 = ((cells[:, 0] - o[0]) * hy) ** 2 + ((cells[:, 1] - o[1]) * hx) ** 2
-            ok &= (d2 >= sep * sep) & ~((cells[:, 0] == o[0]) & (cells[:, 1] == o[1]))
-        return ok
+        return free_cells(cells, taken, self.pb.spacing, self.pb.cfg.min_separation_m)
 
     def choose(self, pos: NDArray[np.int64], t: int) -> NDArray[np.int64]:
         pb, cfg = self.pb, self.pb.cfg

@@ -125,6 +125,19 @@ def _world(pb: WorldProblem, xi: NDArray[np.float64], seed: int) -> Any:
     )  # fmt: skip
 
 
+def free_cells(
+    cells: NDArray[np.int64], taken: list[NDArray[np.int64]], spacing: tuple[float, float],
+    separation_m: float,
+) -> NDArray[np.bool_]:  # fmt: skip
+    """(n,) which ``cells`` are neither ``taken`` nor within ``separation_m`` of one."""
+    hx, hy = spacing
+    ok = np.ones(len(cells), dtype=bool)
+    for o in taken:
+        d2 = ((cells[:, 0] - o[0]) * hy) ** 2 + ((cells[:, 1] - o[1]) * hx) ** 2
+        ok &= (d2 >= separation_m * separation_m) & ~((cells[:, 0] == o[0]) & (cells[:, 1] == o[1]))
+    return ok
+
+
 def _lanes(
     prone: NDArray[np.bool_], j: int, radius: float, spacing: tuple[float, float]
 ) -> list[NDArray[np.float64]]:
@@ -251,13 +264,7 @@ class _WorldRun:
             return None
 
     def _free(self, cells: NDArray[np.int64], taken: list[NDArray[np.int64]]) -> NDArray[np.bool_]:
-        hx, hy = self.pb.grid.spacing
-        sep = self.pb.min_separation_m
-        ok = np.ones(len(cells), dtype=bool)
-        for o in taken:
-            d2 = ((cells[:, 0] - o[0]) * hy) ** 2 + ((cells[:, 1] - o[1]) * hx) ** 2
-            ok &= (d2 >= sep * sep) & ~((cells[:, 0] == o[0]) & (cells[:, 1] == o[1]))
-        return ok
+        return free_cells(cells, taken, self.pb.grid.spacing, self.pb.min_separation_m)
 
     def _variance(self, cells: NDArray[np.int64], t: int) -> NDArray[np.float64]:
         """Predicted variance of a drop's whitened reads under the posterior."""
