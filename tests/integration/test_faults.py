@@ -83,7 +83,7 @@ MISSION = "faults"
 TIME_SCALE = 45.0  # a 90 s planning step takes 2 s of wall time
 STEP_S = 90.0 / TIME_SCALE
 DB_STEPS = 35  # steps of the canyon database (52.5 min)
-STARTS = {"uav1": "27,12", "uav2": "27,30"}
+STARTS = {"uav1": "27,12", "uav2": "27,30", "uav3": "20,22"}
 STARTUP_S = 10.0  # from launching the agents to step 0 (2 shared cores, numba imports)
 WAIT_S = 60.0  # upper bound of any wait on an event
 #: How long the G-A link is cut: 20 s, ten planning steps (the relay takes over after one
