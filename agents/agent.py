@@ -536,6 +536,7 @@ class Agent:
             queue_depth=self.outbox.depth(), plan_step=max(self.done_step, 0),
             relay=self.relay() if link is Link.RELAYED else None,
             command=None if self.command is None else self.command.value,
+            late_drops=self.progress.late_drops,
         )  # fmt: skip
         self.t.publish(state_key(self.mission, self.id), st)
 

@@ -497,8 +497,11 @@ def markdown(r: dict[str, Any]) -> str:
         nm += " (INTERRUPTED: the report so far)"
     speed = f"speed-up {r['time_scale']:g}"
     for ch in r.get("clock_changes") or []:
-        speed += (f"; slowed to {ch['time_scale']:g} at {ch['at_mission_s']:.0f} s, "
-                  f"{ch['agent']} {ch['lag_steps']} steps behind")  # fmt: skip
+        why = ("dropped late" if ch.get("reason") == "late"
+               else f"{ch['lag_steps']} steps behind")  # fmt: skip
+        speed += (
+            f"; slowed to {ch['time_scale']:g} at {ch['at_mission_s']:.0f} s, {ch['agent']} {why}"
+        )
     skipped = {a: v for a, v in (r.get("skipped_steps") or {}).items() if v}
     behind = (
         "- the machine did not keep up: " + ", ".join(f"{a} skipped steps {v}" for a, v in

@@ -12,8 +12,8 @@ mission's simulated time, and serves both:
   water if the world has not heard the drop on ``agent/*/drop`` yet.
 
 The world also keeps the mission honest about its speed: when an agent's
-state shows it two planning steps or more behind the clock (the machine
-cannot keep up with ``--time-scale``), the world halves the time scale, keeping
+state shows it two planning steps or more behind the clock, or a new late
+drop (the machine cannot keep up with ``--time-scale``), the world halves the time scale, keeping
 mission time continuous, publishes the new :class:`~swarm.messages.MissionClock`
 on ``swarm/<m>/clock`` and says so in its log and summary (``clock_changes``);
 the agents and ``swarm sim`` adopt it. An agent the operator holds or recalls is not
@@ -148,19 +148,26 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         )  # fmt: skip
 
     def on_state(_key: str, msg: Message) -> None:
-        """Halve the time scale when an agent is two steps or more behind the clock."""
+        """Halve the time scale when an agent is two steps or more behind the clock, or late."""
         if not isinstance(msg, AgentState):
             return
         with lock:
             change = clock.on_state(
-                msg.agent, msg.plan_step, time.time(), mode=msg.mode, command=msg.command
+                msg.agent,
+                msg.plan_step,
+                time.time(),
+                mode=msg.mode,
+                command=msg.command,
+                late_drops=msg.late_drops,
             )
             fresh = clock_msg() if change is not None else None
         if change is None or fresh is None:
             return
         log.warning(
-            "world: %s is %d steps behind the clock at mission time %.0f s: this machine does "
-            "not keep up; slowing the mission to x%g", change.agent, change.lag_steps,
+            "world: %s %s at mission time %.0f s: this machine does not keep up; slowing the "
+            "mission to x%g", change.agent,
+            f"is {change.lag_steps} steps behind the clock" if change.reason == "behind"
+            else "dropped late (not at the planned cell in time)",
             change.at_mission_s, change.time_scale,
         )  # fmt: skip
         if node_ref:

@@ -101,6 +101,9 @@ class AgentState(Message):
     command : str or None
         The operator's last command in force (:data:`COMMAND_ACTIONS`), None
         for none.
+    late_drops : int or None
+        Drops so far that were not at the planned cell in time (the vehicle, or
+        a simulation's machine, did not keep up with the plan); None: not told.
     """
 
     TAG: ClassVar[str] = "agent_state"
@@ -122,6 +125,7 @@ class AgentState(Message):
         "lon_deg": Optional(Float(-180.0, 180.0)),
         "relay": Optional(ID),
         "command": Optional(Str(choices=COMMAND_ACTIONS)),
+        "late_drops": Optional(COUNT),
     }
 
     agent: str
@@ -140,6 +144,7 @@ class AgentState(Message):
     lon_deg: float | None = None
     relay: str | None = None
     command: str | None = None
+    late_drops: int | None = None
 
 
 @register

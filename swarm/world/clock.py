@@ -2,10 +2,13 @@
 
 Mission time runs ``time_scale`` mission seconds per wall second from ``epoch``
 (unix time of mission time 0). When an agent's state shows it two planning
-steps or more behind the clock (the machine cannot keep up with the time
-scale), :meth:`MissionTimeline.on_state` halves the time scale, keeping mission
-time continuous: a moment stamped before a change is still timed by the clock
-of its moment (:meth:`MissionTimeline.mission_s`).
+steps or more behind the clock, or a new late drop (its count of drops not at
+the planned cell in time went up: it planned too slowly to fly there), the
+machine cannot keep up with the time scale: :meth:`MissionTimeline.on_state`
+halves the time scale, keeping mission time continuous: a moment stamped
+before a change is still timed by the clock of its moment
+(:meth:`MissionTimeline.mission_s`). Many agents on few cores are late before
+they are two steps behind: each plans the whole team's step.
 
 An agent the operator holds or recalls is not behind the clock: its plan
 step stands still on purpose. Nor is it for two steps after it resumes (its
@@ -28,16 +31,22 @@ STOPPED_MODES = frozenset({"hold", "rtl", "landed"})
 
 @dataclass(frozen=True)
 class ClockChange:
-    """One slow-down: when (mission s), for whom, how far behind, the new time scale."""
+    """One slow-down: when (mission s), for whom, how far behind, the new time scale, why.
+
+    ``reason`` is ``"behind"`` (two steps or more behind the clock) or ``"late"``
+    (a new late drop).
+    """
 
     at_mission_s: float
     agent: str
     lag_steps: int
     time_scale: float
+    reason: str = "behind"
 
     def as_json(self) -> dict[str, object]:
         return {"at_mission_s": round(self.at_mission_s, 1), "agent": self.agent,
-                "lag_steps": self.lag_steps, "time_scale": self.time_scale}  # fmt: skip
+                "lag_steps": self.lag_steps, "time_scale": self.time_scale,
+                "reason": self.reason}  # fmt: skip
 
 
 @dataclass
@@ -68,6 +77,7 @@ class MissionTimeline:
     segments: list[tuple[float, float, float]] = field(default_factory=list)
     _last_change: float = -float("inf")
     _stopped_at: dict[str, float] = field(default_factory=dict)
+    _late: dict[str, int] = field(default_factory=dict)  # agent -> late drops last heard
 
     def __post_init__(self) -> None:
         if not (self.time_scale > 0 and self.step_s > 0 and self.steps >= 1):
@@ -83,11 +93,27 @@ class MissionTimeline:
         return (unix - e) * k
 
     def on_state(
-        self, agent: str, plan_step: int, now: float, *, mode: str = "", command: str | None = None
+        self,
+        agent: str,
+        plan_step: int,
+        now: float,
+        *,
+        mode: str = "",
+        command: str | None = None,
+        late_drops: int | None = None,
     ) -> ClockChange | None:
-        """Hear an agent's state at unix time ``now``; the change it causes, if any."""
+        """Hear an agent's state at unix time ``now``; the change it causes, if any.
+
+        ``late_drops`` is the agent's count of late drops (None: not told); a
+        rise since its last state is a sign of not keeping up, as is a lag of
+        two steps. The first count heard from an agent is its baseline.
+        """
         if not self.keep_up:
             return None
+        late = False
+        if late_drops is not None:
+            late = late_drops > self._late.get(agent, late_drops)
+            self._late[agent] = late_drops
         settle = 2.0 * self.step_s / self.time_scale  # give a change two (new) steps
         if command in OPERATOR_STOPS or mode in STOPPED_MODES:
             self._stopped_at[agent] = now
@@ -96,7 +122,7 @@ class MissionTimeline:
         tau = self.mission_s(now)
         step = int(tau // self.step_s)
         lag = step - int(plan_step)
-        if not (0 <= step < self.steps and lag >= 2 and self.time_scale > 1.0):
+        if not (0 <= step < self.steps and (lag >= 2 or late) and self.time_scale > 1.0):
             return None
         if now - self._last_change < settle:
             return None
@@ -104,6 +130,6 @@ class MissionTimeline:
         self.epoch, self.time_scale = now - tau / new, new
         self.segments.append((now, self.epoch, self.time_scale))
         self._last_change = now
-        change = ClockChange(tau, agent, lag, new)
+        change = ClockChange(tau, agent, lag, new, "behind" if lag >= 2 else "late")
         self.changes.append(change)
         return change

@@ -61,3 +61,24 @@ def test_keep_up_off_and_bad_settings() -> None:
     assert tl.on_state("uav1", 0, 10 * STEP / 30.0) is None
     with pytest.raises(InputError, match="time_scale > 0"):
         MissionTimeline(epoch=0.0, time_scale=0.0, step_s=STEP, steps=20)
+
+
+def test_a_new_late_drop_halves_the_scale_once_and_the_first_count_is_a_baseline() -> None:
+    tl = _timeline()
+    now = _unix(tl, 5 * STEP + 1)
+    # the first count heard is where this agent stands (a restart with persisted progress)
+    assert tl.on_state("uav1", 5, now, late_drops=3) is None
+    assert tl.on_state("uav1", 5, now + 0.1, late_drops=3) is None  # no new late drop
+    change = tl.on_state("uav1", 5, now + 0.2, late_drops=4)  # on time, but late at the cell
+    assert change is not None and change.reason == "late" and change.time_scale == 15.0
+    assert change.as_json()["reason"] == "late"
+    # not again within two (new) steps, even for another late drop of another agent
+    assert tl.on_state("uav2", 5, now + 0.3, late_drops=0) is None
+    assert tl.on_state("uav2", 5, now + 0.4, late_drops=1) is None
+    # later, a further late drop slows it again; an agent that does not tell is judged on lag
+    later = now + 0.2 + 2 * STEP / 15.0 + 0.1
+    again = tl.on_state("uav1", 5, later, late_drops=5)
+    assert again is not None and again.time_scale == 7.5
+    t = later + 100.0
+    on_time = int(tl.mission_s(t) // STEP)
+    assert tl.on_state("uav3", on_time, t, late_drops=None) is None
