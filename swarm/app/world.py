@@ -152,23 +152,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         if not isinstance(msg, AgentState):
             return
         with lock:
-            change = clock.on_state(
-                msg.agent,
-                msg.plan_step,
-                time.time(),
-                mode=msg.mode,
-                command=msg.command,
-                late_drops=msg.late_drops,
-            )
+            change = clock.on_state(msg.agent, msg.plan_step, time.time(), mode=msg.mode,
+                                    command=msg.command, late_drops=msg.late_drops)  # fmt: skip
             fresh = clock_msg() if change is not None else None
         if change is None or fresh is None:
             return
         log.warning(
             "world: %s %s at mission time %.0f s: this machine does not keep up; slowing the "
-            "mission to x%g", change.agent,
-            f"is {change.lag_steps} steps behind the clock" if change.reason == "behind"
-            else "dropped late (not at the planned cell in time)",
-            change.at_mission_s, change.time_scale,
+            "mission to x%g", change.agent, change.why(), change.at_mission_s, change.time_scale,
         )  # fmt: skip
         if node_ref:
             node_ref[0].publish_reliable(clock_key(args.mission), fresh)

@@ -43,6 +43,12 @@ class ClockChange:
     time_scale: float
     reason: str = "behind"
 
+    def why(self) -> str:
+        """The cause in words, for a log line."""
+        if self.reason == "late":
+            return "dropped late (not at the planned cell in time)"
+        return f"is {self.lag_steps} steps behind the clock"
+
     def as_json(self) -> dict[str, object]:
         return {"at_mission_s": round(self.at_mission_s, 1), "agent": self.agent,
                 "lag_steps": self.lag_steps, "time_scale": self.time_scale,
