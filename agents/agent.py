@@ -31,11 +31,11 @@ One planning step ``s`` (mission time ``[s dT, (s + 1) dT)``)
 Joint planning without a central planner
     At each planning step every agent solves the same joint problem from the
     state the swarm shares: the team (itself and every peer whose state it
-    heard within ``peer_timeout_s``, sorted by id), each member's position
-    (its last drop cell, from the drop events every agent publishes, else its
-    start cell), and the latest flood estimate (its version, parameters and
-    covariance, which hold every past measurement). The planner
-    (:func:`swarm.sensing.step.plan_step`, :mod:`agents.planning`) is deterministic, so agents with
+    heard within ``peer_timeout_s``, sorted by id), each member's position (its
+    last drop cell, from the drop events every agent publishes, or where the
+    team's last plan moved it without a drop, else its start cell), and the latest
+    flood estimate (its version, parameters and covariance, which hold every past
+    measurement). The planner (:mod:`agents.planning`) is deterministic, so agents with
     the same view choose the same plan; each flies its own row. A peer that
     went silent is dropped from the team and planned around; the separation
     rule keeps two agents out of one cell. A joint plan that fails is logged
@@ -607,6 +607,7 @@ class Agent:
         used, posterior = planning_surrogate(sur, est, self.db_sha, t)
         wet = self.planner.solve(used, posterior, starts, team, step=step, db_step=t,
                                  spacing=self._spacing())  # fmt: skip
+        self.view.note_moves(team, t, wet.able, wet.moves)
         if not wet.able[team.index(self.id)]:
             self.dry_steps.add(step)
         return wet.cells()

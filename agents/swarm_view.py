@@ -4,13 +4,16 @@
 thread) and asked by the planner: each peer's last
 :class:`~swarm.messages.AgentState` and when it was heard, where each peer
 started (in metres: a state can come before the database whose grid turns
-metres into cells), the drop cells heard per agent and step, the latest flood
+metres into cells), the drop cells heard per agent and step, the cells the
+team's plans moved a UAV to without a drop (no water in its reach), the latest flood
 estimates, every operator command heard, and the largest clock difference
 seen per source. Times are the agent's clock (unix s), passed in: the view
 reads no clock of its own.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 from agents.modes import Command, Link, Mode
 from swarm.messages import AgentState, FloodEstimate, OperatorCommand
@@ -45,6 +48,7 @@ class SwarmView:
         self.origins: dict[str, tuple[float, float]] = {}
         #: agent id -> {database step: drop cell}
         self.drops: dict[str, dict[int, Cell]] = {}
+        self.moves: dict[str, dict[int, Cell]] = {}  # agent -> database step -> cell, no drop
         #: the newest estimate, and the latest few by version
         self.estimate: FloodEstimate | None = None
         self.estimates: list[FloodEstimate] = []
@@ -73,6 +77,14 @@ class SwarmView:
     def hear_drop(self, agent: str, step: int, cell: Cell) -> None:
         """``agent`` dropped in ``cell`` at database step ``step``."""
         self.drops.setdefault(agent, {})[int(step)] = (int(cell[0]), int(cell[1]))
+
+    def note_moves(self, team: list[str], step: int, able: Any, moves: Any) -> None:
+        """The team's plan for database step ``step`` moved every member not ``able`` to its
+        ``moves`` row without a drop: it is planned from there next (every agent that made
+        the same plan notes the same moves, so the next plans agree)."""
+        for a, ok, cell in zip(team, able, moves, strict=True):
+            if not ok:
+                self.moves.setdefault(a, {})[int(step)] = (int(cell[0]), int(cell[1]))
 
     def hear_command(self, msg: OperatorCommand) -> bool:
         """Note whom ``msg`` holds or recalls; whether it is new and meant for this agent."""
@@ -118,10 +130,12 @@ class SwarmView:
         return sorted(a for a in self.live(now, timeout_s) if self.peers[a][0].link == Link.DIRECT)
 
     def position(self, agent: str, t: int, own_cell: Cell, grid: GridInfo) -> Cell:
-        """Where ``agent`` is when database step ``t`` is planned: its last drop before ``t``,
-        else this agent's ``own_cell`` (for itself) or the peer's origin or last position,
-        placed on ``grid`` (clipped: a peer just off the grid is planned from the edge)."""
-        earlier = {s: c for s, c in self.drops.get(agent, {}).items() if s < t}
+        """Where ``agent`` is when database step ``t`` is planned: its last drop before ``t``
+        (or the cell a later plan moved it to without a drop), else this agent's ``own_cell``
+        (for itself) or the peer's origin or last position, placed on ``grid`` (clipped: a
+        peer just off the grid is planned from the edge)."""
+        moved = self.moves.get(agent, {})
+        earlier = {s: c for s, c in (self.drops.get(agent, {}) | moved).items() if s < t}
         if earlier:
             return earlier[max(earlier)]
         if agent == self.me:
