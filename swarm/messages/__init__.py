@@ -53,7 +53,9 @@ The package, by job:
   field rules);
 - :mod:`swarm.messages.codec`: the :class:`Message` base, :data:`MESSAGE_TYPES`,
   :func:`encode`, :func:`decode` and :class:`DecodeStats`;
-- :mod:`swarm.messages.types`: the message types.
+- :mod:`swarm.messages.types`: the message types;
+- :mod:`swarm.messages.packing`: a large :class:`FloodEstimate` packed into one
+  small file for its chunked transfer (:func:`pack_estimate`, :func:`unpack_estimate`).
 
 Every public name is importable from ``swarm.messages``.
 """
@@ -64,6 +66,7 @@ from swarm.messages.rules import (
     AGENT_MODES,
     COMMAND_ACTIONS,
     DECODE_REASONS,
+    ESTIMATE_ENCODINGS,
     EVENT_ID_PATTERN,
     ID_PATTERN,
     LINK_STATES,
@@ -83,10 +86,13 @@ from swarm.messages.rules import MAX_RANK as MAX_RANK
 from swarm.messages.types import (
     Ack,
     AgentState,
+    Chunk,
     DatabaseAnnounce,
     DatabaseChunk,
     DrifterFix,
     DropEvent,
+    EstimateAnnounce,
+    EstimateChunk,
     FloodEstimate,
     Measurement,
     MissionClock,
@@ -99,6 +105,7 @@ __all__ = [
     "AGENT_MODES",
     "COMMAND_ACTIONS",
     "DECODE_REASONS",
+    "ESTIMATE_ENCODINGS",
     "EVENT_ID_PATTERN",
     "ID_PATTERN",
     "LINK_STATES",
@@ -110,12 +117,15 @@ __all__ = [
     "WIRE_DTYPES",
     "Ack",
     "AgentState",
+    "Chunk",
     "DatabaseAnnounce",
     "DatabaseChunk",
     "DecodeError",
     "DecodeStats",
     "DrifterFix",
     "DropEvent",
+    "EstimateAnnounce",
+    "EstimateChunk",
     "FloodEstimate",
     "Measurement",
     "Message",

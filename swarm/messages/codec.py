@@ -32,7 +32,17 @@ from swarm.messages.rules import (
     short,
 )
 
-__all__ = ["MESSAGE_TYPES", "DecodeStats", "Message", "decode", "encode", "register"]
+__all__ = [
+    "MESSAGE_TYPES",
+    "DecodeStats",
+    "Message",
+    "decode",
+    "encode",
+    "from_body",
+    "register",
+    "unpack",
+    "wire_body",
+]
 
 log = logging.getLogger(__name__)
 
@@ -187,17 +197,29 @@ def encode(msg: Message) -> bytes:
         a receiver would drop.
     """
     cls = type(msg)
-    if MESSAGE_TYPES.get(getattr(cls, "TAG", "")) is not cls:
-        raise MessageError("type", f"not a message type: {cls.__name__}")
-    body: dict[str, Any] = {"type": cls.TAG, "schema": SCHEMA_VERSION}
-    for name, rule in cls._RULES.items():
-        body[name] = rule.to_wire(getattr(msg, name))
-    payload: bytes = msgpack.packb(body, use_bin_type=True)
+    payload: bytes = msgpack.packb(wire_body(msg), use_bin_type=True)
     if len(payload) > cls.MAX_BYTES:
         raise MessageError(
             "too_large", f"{cls.__name__}: payload of {len(payload)} bytes > {cls.MAX_BYTES}"
         )
     return payload
+
+
+def wire_body(msg: Message) -> dict[str, Any]:
+    """The map :func:`encode` packs: the type tag, the schema and every field on the wire.
+
+    Raises
+    ------
+    MessageError
+        ``msg`` is not a registered message type (reason ``"type"``).
+    """
+    cls = type(msg)
+    if MESSAGE_TYPES.get(getattr(cls, "TAG", "")) is not cls:
+        raise MessageError("type", f"not a message type: {cls.__name__}")
+    body: dict[str, Any] = {"type": cls.TAG, "schema": SCHEMA_VERSION}
+    for name, rule in cls._RULES.items():
+        body[name] = rule.to_wire(getattr(msg, name))
+    return body
 
 
 @overload
@@ -258,8 +280,21 @@ def _decode(payload: Any, expected: type[Message] | None, max_bytes: int | None)
     size = len(payload)
     if size > limit:
         raise DecodeError("too_large", f"payload of {size} bytes > {limit}")
+    return from_body(unpack(payload, limit), expected, size=size)
+
+
+def unpack(payload: Payload, limit: int) -> Any:
+    """Unpack one MessagePack object with :func:`decode`'s limits (strings and bytes of at
+    most ``limit`` bytes, lists and maps of at most :data:`MAX_LIST_LEN` and
+    :data:`MAX_MAP_LEN` items, no extension types).
+
+    Raises
+    ------
+    DecodeError
+        ``"too_large"`` or ``"not_msgpack"``.
+    """
     try:
-        body = msgpack.unpackb(
+        return msgpack.unpackb(
             payload,
             raw=False,
             use_list=True,
@@ -277,6 +312,18 @@ def _decode(payload: Any, expected: type[Message] | None, max_bytes: int | None)
         raise DecodeError(
             reason, f"not a MessagePack payload: {text or type(e).__name__}"
         ) from None
+
+
+def from_body(body: Any, expected: type[Message] | None = None, *, size: int = 0) -> Message:
+    """The message of an unpacked payload map (what :func:`decode` does after unpacking).
+
+    ``size`` is the payload's size, bytes, checked against the type's limit.
+
+    Raises
+    ------
+    DecodeError
+        As :func:`decode`.
+    """
     if not isinstance(body, dict):
         raise DecodeError("schema", f"top level is a {type(body).__name__}, not a map")
     version = body.get("schema")

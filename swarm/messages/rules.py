@@ -28,6 +28,7 @@ __all__ = [
     "COMMAND_ACTIONS",
     "COUNT",
     "DECODE_REASONS",
+    "ESTIMATE_ENCODINGS",
     "EVENT_ID",
     "EVENT_ID_PATTERN",
     "HEADER",
@@ -94,6 +95,9 @@ AGENT_MODES = frozenset(
 LINK_STATES = frozenset({"direct", "relayed", "lost"})
 #: Actions of an :class:`OperatorCommand`: hold where you are, go on, fly home and end.
 COMMAND_ACTIONS = frozenset({"hold", "resume", "recall"})
+#: How a chunked estimate's file is packed (:attr:`EstimateAnnounce.encoding`,
+#: :mod:`swarm.messages.packing`).
+ESTIMATE_ENCODINGS = frozenset({"zstd-q1"})
 #: Kinds of acknowledged events (:attr:`Ack.kind`).
 ACK_KINDS = frozenset({"drop", "measurement"})
 #: Reason codes of :class:`DecodeError` and :class:`MessageError`.
@@ -105,6 +109,7 @@ DECODE_REASONS = (
     "field",  # a missing or unknown field, or a field of the wrong type
     "value",  # a value out of range: charset, enum, finiteness, cross-field rule
     "array",  # bad array encoding: dtype, rank, shape, data length, shared dimensions
+    "packing",  # a packed estimate that does not inflate, or not in the packed layout
     "internal",  # a bug of the decoder (never expected; logged with its traceback)
     # signed payloads (swarm.security.signing)
     "unsigned",  # no signature envelope

@@ -3,8 +3,9 @@
 Agent telemetry and events (:class:`AgentState`, :class:`PlanIntent`,
 :class:`DropEvent`, :class:`Measurement`), the ground's answers and orders
 (:class:`Ack`, :class:`OperatorCommand`, :class:`FloodEstimate`), the world's
-(:class:`MissionClock`, :class:`DrifterFix`) and the PCE database transfer
-(:class:`DatabaseAnnounce`, :class:`DatabaseChunk`). Each is registered in
+(:class:`MissionClock`, :class:`DrifterFix`), the PCE database transfer
+(:class:`DatabaseAnnounce`, :class:`DatabaseChunk`) and the transfer of a large
+estimate (:class:`EstimateAnnounce`, :class:`EstimateChunk`). Each is registered in
 :data:`~swarm.messages.codec.MESSAGE_TYPES` in this order.
 """
 
@@ -13,7 +14,7 @@ from __future__ import annotations
 import hashlib
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -25,6 +26,7 @@ from swarm.messages.rules import (
     CELL,
     COMMAND_ACTIONS,
     COUNT,
+    ESTIMATE_ENCODINGS,
     EVENT_ID,
     ID,
     INT64_MAX,
@@ -51,10 +53,13 @@ from swarm.messages.rules import (
 __all__ = [
     "Ack",
     "AgentState",
+    "Chunk",
     "DatabaseAnnounce",
     "DatabaseChunk",
     "DrifterFix",
     "DropEvent",
+    "EstimateAnnounce",
+    "EstimateChunk",
     "FloodEstimate",
     "Measurement",
     "MissionClock",
@@ -620,10 +625,19 @@ class DatabaseAnnounce(Message):
             raise Invalid("value", f"n_chunks {self.n_chunks}, expected {expected}")
 
 
-@register
+#: The fields of a chunk of a content-addressed file (:class:`DatabaseChunk`, :class:`EstimateChunk`).
+_CHUNK_FIELDS: dict[str, Rule] = {
+    "sha256": SHA,
+    "index": Int(0, INT64_MAX),
+    "n_chunks": Int(1, INT64_MAX),
+    "data": Bytes(min_len=1, max_len=MAX_CHUNK_BYTES),
+    "chunk_sha256": SHA,
+}
+
+
 @dataclass(frozen=True, kw_only=True, eq=False)
-class DatabaseChunk(Message):
-    """One piece of the PCE database file, a reply on ``ground/pce/<sha256>/<index>``.
+class Chunk(Message):
+    """One piece of a file sent in chunks, named by the file's SHA-256 (not a wire type itself).
 
     Attributes
     ----------
@@ -640,15 +654,8 @@ class DatabaseChunk(Message):
         (:meth:`of` computes it).
     """
 
-    TAG: ClassVar[str] = "database_chunk"
     MAX_BYTES: ClassVar[int] = MAX_CHUNK_BYTES + 4096
-    _FIELDS: ClassVar[dict[str, Rule]] = {
-        "sha256": SHA,
-        "index": Int(0, INT64_MAX),
-        "n_chunks": Int(1, INT64_MAX),
-        "data": Bytes(min_len=1, max_len=MAX_CHUNK_BYTES),
-        "chunk_sha256": SHA,
-    }
+    _FIELDS: ClassVar[dict[str, Rule]] = _CHUNK_FIELDS
 
     sha256: str
     index: int
@@ -664,7 +671,7 @@ class DatabaseChunk(Message):
 
     @classmethod
     def of(
-        cls,
+        cls: type[_C],
         data: bytes,
         *,
         src: str,
@@ -674,7 +681,7 @@ class DatabaseChunk(Message):
         sha256: str,
         index: int,
         n_chunks: int,
-    ) -> DatabaseChunk:
+    ) -> _C:
         """A chunk with its ``chunk_sha256`` computed from ``data``."""
         return cls(
             src=src,
@@ -687,3 +694,93 @@ class DatabaseChunk(Message):
             data=data,
             chunk_sha256=hashlib.sha256(data).hexdigest(),
         )
+
+
+_C = TypeVar("_C", bound=Chunk)
+
+
+@register
+@dataclass(frozen=True, kw_only=True, eq=False)
+class DatabaseChunk(Chunk):
+    """One piece of the PCE database file, a reply on ``ground/pce/<sha256>/<index>``.
+
+    The fields are :class:`Chunk`'s.
+    """
+
+    TAG: ClassVar[str] = "database_chunk"
+    _FIELDS: ClassVar[dict[str, Rule]] = _CHUNK_FIELDS
+
+
+@register
+@dataclass(frozen=True, kw_only=True, eq=False)
+class EstimateAnnounce(Message):
+    """A flood estimate too large for one sample, on ``ground/estimate/announce``.
+
+    The estimate is packed (:func:`swarm.messages.packing.pack_estimate`:
+    quantised, zstd) into one file whose chunks are served on
+    ``ground/estimate/<sha256>/<index>`` (:class:`EstimateChunk`); an agent
+    fetches them, checks the file's SHA-256 and unpacks the
+    :class:`FloodEstimate` (docs/wire-format.md).
+
+    Attributes
+    ----------
+    version : int
+        The estimate's version (:attr:`FloodEstimate.version`), >= 1.
+    database_sha256 : str
+        The PCE database the estimate uses.
+    n_measurements : int
+        Measurements the estimate rests on.
+    encoding : str
+        How the file is packed, one of :data:`ESTIMATE_ENCODINGS`.
+    sha256 : str
+        SHA-256 of the packed file.
+    size_bytes : int
+        Packed file size, bytes, >= 1.
+    unpacked_bytes : int
+        Size of what the file unpacks to, bytes, 1 to :data:`MAX_PAYLOAD_BYTES`
+        (a receiver refuses to inflate it further).
+    chunk_size : int
+        Bytes per chunk (the last may be shorter), 1 to :data:`MAX_CHUNK_BYTES`.
+    n_chunks : int
+        ``ceil(size_bytes / chunk_size)``.
+    """
+
+    TAG: ClassVar[str] = "estimate_announce"
+    _FIELDS: ClassVar[dict[str, Rule]] = {
+        "version": Int(1, INT64_MAX),
+        "database_sha256": SHA,
+        "n_measurements": COUNT,
+        "encoding": Str(choices=ESTIMATE_ENCODINGS),
+        "sha256": SHA,
+        "size_bytes": Int(1, INT64_MAX),
+        "unpacked_bytes": Int(1, MAX_PAYLOAD_BYTES),
+        "chunk_size": Int(1, MAX_CHUNK_BYTES),
+        "n_chunks": Int(1, INT64_MAX),
+    }
+
+    version: int
+    database_sha256: str
+    n_measurements: int
+    encoding: str
+    sha256: str
+    size_bytes: int
+    unpacked_bytes: int
+    chunk_size: int
+    n_chunks: int
+
+    def _check(self) -> None:
+        expected = -(-self.size_bytes // self.chunk_size)
+        if self.n_chunks != expected:
+            raise Invalid("value", f"n_chunks {self.n_chunks}, expected {expected}")
+
+
+@register
+@dataclass(frozen=True, kw_only=True, eq=False)
+class EstimateChunk(Chunk):
+    """One piece of a packed estimate, a reply on ``ground/estimate/<sha256>/<index>``.
+
+    The fields are :class:`Chunk`'s.
+    """
+
+    TAG: ClassVar[str] = "estimate_chunk"
+    _FIELDS: ClassVar[dict[str, Rule]] = _CHUNK_FIELDS

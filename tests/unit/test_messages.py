@@ -31,6 +31,8 @@ from swarm.messages import (
     DecodeStats,
     DrifterFix,
     DropEvent,
+    EstimateAnnounce,
+    EstimateChunk,
     FloodEstimate,
     Measurement,
     Message,
@@ -161,6 +163,20 @@ def announce(**kw: Any) -> DatabaseAnnounce:
     return DatabaseAnnounce(**{**fields, **kw})
 
 
+def est_announce(**kw: Any) -> EstimateAnnounce:
+    fields: dict[str, Any] = {
+        **HDR, "version": 4, "database_sha256": SHA, "n_measurements": 12,
+        "encoding": "zstd-q1", "sha256": SHA, "size_bytes": 600_000,
+        "unpacked_bytes": 9_000_000, "chunk_size": 262_144, "n_chunks": 3,
+    }  # fmt: skip
+    return EstimateAnnounce(**{**fields, **kw})
+
+
+def est_chunk(**kw: Any) -> EstimateChunk:
+    data = kw.pop("data", b"packed estimate bytes")
+    return EstimateChunk.of(data, **{**HDR, "sha256": SHA, "index": 0, "n_chunks": 3, **kw})
+
+
 def chunk(**kw: Any) -> DatabaseChunk:
     data = kw.pop("data", b"\x00\x01chunk bytes\xff")
     fields: dict[str, Any] = {
@@ -206,6 +222,8 @@ FACTORIES: dict[type[Message], Callable[..., Message]] = {
     FloodEstimate: estimate,
     DatabaseAnnounce: announce,
     DatabaseChunk: chunk,
+    EstimateAnnounce: est_announce,
+    EstimateChunk: est_chunk,
     MissionClock: clock,
     DrifterFix: fix,
 }
@@ -389,6 +407,10 @@ def test_chunk_of_computes_the_hash() -> None:
         (lambda: chunk(index=3), "value", None),
         (lambda: chunk(data=b""), "value", "data"),
         (lambda: chunk(data="text"), "field", "data"),
+        (lambda: est_announce(n_chunks=2), "value", None),
+        (lambda: est_announce(encoding="gzip"), "value", "encoding"),
+        (lambda: est_announce(unpacked_bytes=65 << 20), "value", "unpacked_bytes"),
+        (lambda: est_chunk(index=3), "value", None),
     ],
 )
 def test_invalid_values_raise_message_error(
@@ -509,6 +531,8 @@ def test_rejects_bad_values() -> None:
     reject(mutate(measurement(), velocity=[0.1]), "value")
     reject(mutate(announce(), n_chunks=4), "value")
     reject(mutate(chunk(), data=b"other bytes"), "value")
+    reject(mutate(est_chunk(), data=b"other bytes"), "value")
+    reject(encode(est_chunk()), "type", DatabaseChunk)  # same fields, another type
     cov = array_wire("<f8", [K, K], np.array([[1.0, 2.0], [0.0, 1.0]]).tobytes())
     reject(mutate(estimate(), cov=cov), "value")
     huge = np.array([[1e308, 1e308], [-1e308, 1e308]])  # |a - b| overflows
