@@ -16,7 +16,9 @@
 - :mod:`swarm.bus.receive`: the receiving path of a subscription.
 - :mod:`swarm.bus.links`: :class:`~swarm.bus.links.LinkMonitor` (direct,
   relayed or lost per peer).
-- :mod:`swarm.bus.transfer`: the PCE database in chunks over queries.
+- :mod:`swarm.bus.transfer`: large files (the PCE database, packed estimates) in
+  chunks over queries, fetched with resume.
+- :mod:`swarm.bus.estimates`: the receiving side of chunked estimates (resume, supersede).
 - :mod:`swarm.bus.memory`: the in-memory transport of unit tests.
 
 Only the key space is re-exported here, so that importing it does not load
@@ -45,6 +47,9 @@ from swarm.bus.keys import (
     drifter_key,
     drifters_selector,
     drop_key,
+    estimate_announce_key,
+    estimate_chunk_key,
+    estimate_chunks_selector,
     estimate_key,
     measurement_key,
     message_type,
@@ -73,6 +78,9 @@ __all__ = [
     "drifter_key",
     "drifters_selector",
     "drop_key",
+    "estimate_announce_key",
+    "estimate_chunk_key",
+    "estimate_chunks_selector",
     "estimate_key",
     "measurement_key",
     "message_type",

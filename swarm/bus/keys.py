@@ -3,6 +3,8 @@
 ::
 
     swarm/<mission>/ground/estimate              FloodEstimate      ground -> agents
+    swarm/<mission>/ground/estimate/announce     EstimateAnnounce   ground -> agents
+    swarm/<mission>/ground/estimate/<sha256>/<index>  EstimateChunk  queryable on the ground
     swarm/<mission>/ground/pce                   DatabaseAnnounce   ground -> agents
     swarm/<mission>/ground/pce/<sha256>/<index>  DatabaseChunk      queryable on the ground
     swarm/<mission>/ground/ack/<agent>           Ack                ground -> one agent
@@ -47,6 +49,8 @@ from swarm.messages import (
     DatabaseChunk,
     DrifterFix,
     DropEvent,
+    EstimateAnnounce,
+    EstimateChunk,
     FloodEstimate,
     Measurement,
     Message,
@@ -75,6 +79,9 @@ __all__ = [
     "drifter_key",
     "drifters_selector",
     "drop_key",
+    "estimate_announce_key",
+    "estimate_chunk_key",
+    "estimate_chunks_selector",
     "estimate_key",
     "measurement_key",
     "message_type",
@@ -105,6 +112,8 @@ class Topic(enum.StrEnum):
     """What a key is for; the value is its path after the mission (with placeholders)."""
 
     ESTIMATE = "ground/estimate"
+    ESTIMATE_ANNOUNCE = "ground/estimate/announce"
+    ESTIMATE_CHUNK = "ground/estimate/<sha256>/<index>"
     DATABASE = "ground/pce"
     CHUNK = "ground/pce/<sha256>/<index>"
     ACK = "ground/ack/<agent>"
@@ -121,6 +130,8 @@ class Topic(enum.StrEnum):
 #: The message type carried on each topic (None: a liveliness token, no payload).
 _CARRIES: dict[Topic, type[Message] | None] = {
     Topic.ESTIMATE: FloodEstimate,
+    Topic.ESTIMATE_ANNOUNCE: EstimateAnnounce,
+    Topic.ESTIMATE_CHUNK: EstimateChunk,
     Topic.DATABASE: DatabaseAnnounce,
     Topic.CHUNK: DatabaseChunk,
     Topic.ACK: Ack,
@@ -136,6 +147,8 @@ _CARRIES: dict[Topic, type[Message] | None] = {
 #: The optional parts of :class:`Key` each topic uses.
 _PARTS: dict[Topic, frozenset[str]] = {
     Topic.ESTIMATE: frozenset(),
+    Topic.ESTIMATE_ANNOUNCE: frozenset(),
+    Topic.ESTIMATE_CHUNK: frozenset({"sha256", "index"}),
     Topic.DATABASE: frozenset(),
     Topic.CHUNK: frozenset({"sha256", "index"}),
     Topic.ACK: frozenset({"node"}),
@@ -241,6 +254,11 @@ class Key:
         m, t = self.mission, self.topic
         if t is Topic.ESTIMATE:
             return estimate_key(m)
+        if t is Topic.ESTIMATE_ANNOUNCE:
+            return estimate_announce_key(m)
+        if t is Topic.ESTIMATE_CHUNK:
+            sha, index = _need(self.sha256, "sha256"), _need(self.index, "index")
+            return estimate_chunk_key(m, sha, index)
         if t is Topic.DATABASE:
             return database_key(m)
         if t is Topic.CHUNK:
@@ -269,6 +287,22 @@ class Key:
 def estimate_key(mission: str) -> str:
     """``swarm/<mission>/ground/estimate``: the flood estimate (:class:`FloodEstimate`)."""
     return f"{_base(mission)}/ground/estimate"
+
+
+def estimate_announce_key(mission: str) -> str:
+    """``swarm/<mission>/ground/estimate/announce``: a chunked estimate (:class:`EstimateAnnounce`)."""
+    return f"{_base(mission)}/ground/estimate/announce"
+
+
+def estimate_chunk_key(mission: str, sha256: str, index: int) -> str:
+    """``swarm/<mission>/ground/estimate/<sha256>/<index>``: one :class:`EstimateChunk`."""
+    return f"{_base(mission)}/ground/estimate/{_sha(sha256)}/{_index(index)}"
+
+
+def estimate_chunks_selector(mission: str, sha256: str | None = None) -> str:
+    """``swarm/<mission>/ground/estimate/<sha256>/*``: every chunk of a packed estimate
+    (``.../estimate/*/*`` without ``sha256``: of every one, the ground's queryable)."""
+    return f"{_base(mission)}/ground/estimate/{'*' if sha256 is None else _sha(sha256)}/*"
 
 
 def command_key(mission: str) -> str:
@@ -420,14 +454,17 @@ def parse_key(key: str) -> Key:
     if head == "ground":
         if rest == ["ground", "estimate"]:
             return Key(mission, Topic.ESTIMATE)
+        if rest == ["ground", "estimate", "announce"]:
+            return Key(mission, Topic.ESTIMATE_ANNOUNCE)
         if rest == ["ground", "pce"]:
             return Key(mission, Topic.DATABASE)
         if rest == ["ground", "command"]:
             return Key(mission, Topic.COMMAND)
-        if len(rest) == 4 and rest[1] == "pce":
+        if len(rest) == 4 and rest[1] in ("pce", "estimate"):
             if _INDEX_RE.fullmatch(rest[3]) is None:
                 raise KeyExprError(f"key {key!r}: chunk index {rest[3]!r} is not a decimal integer")
-            return Key(mission, Topic.CHUNK, sha256=_sha(rest[2]), index=_index(int(rest[3])))
+            topic = Topic.CHUNK if rest[1] == "pce" else Topic.ESTIMATE_CHUNK
+            return Key(mission, topic, sha256=_sha(rest[2]), index=_index(int(rest[3])))
         if len(rest) == 3 and rest[1] == "ack":
             return Key(mission, Topic.ACK, node=_id(rest[2], "agent"))
     elif head == "agent":

@@ -33,8 +33,8 @@ counts, by reason:
     clock). An exact repeat of a message already delivered is dropped by the
     bus's de-duplication of (key, source, sequence) and counted as a
     duplicate. What the reliable publishers' caches hand to a late joiner may
-    be old, and is idempotent instead: estimates by version, the database by
-    its content hash, commands, drops, measurements and acks by their ids (the
+    be old, and is idempotent instead: estimates by version, the database and
+    chunked estimates by their content hash, commands, drops, measurements and acks by their ids (the
     ground stores each id once, an agent applies each command once).
 """
 
@@ -68,8 +68,8 @@ _SIG = 64
 SIGNATURE_REASONS = ("unsigned", "unknown_signer", "bad_signature", "unauthorized", "replayed")
 #: Topics whose messages may come old from a cache (not held to the time window).
 CACHED_TOPICS = frozenset(
-    {Topic.ESTIMATE, Topic.DATABASE, Topic.CHUNK, Topic.COMMAND, Topic.DROP, Topic.MEASUREMENT,
-     Topic.ACK}
+    {Topic.ESTIMATE, Topic.ESTIMATE_ANNOUNCE, Topic.ESTIMATE_CHUNK, Topic.DATABASE, Topic.CHUNK,
+     Topic.COMMAND, Topic.DROP, Topic.MEASUREMENT, Topic.ACK}
 )  # fmt: skip
 
 
@@ -88,7 +88,8 @@ def may_write(role: str, node: str, key: str) -> bool:
     except KeyExprError:
         return False
     t = parsed.topic
-    if t in (Topic.ESTIMATE, Topic.DATABASE, Topic.CHUNK, Topic.ACK, Topic.COMMAND):
+    if t in (Topic.ESTIMATE, Topic.ESTIMATE_ANNOUNCE, Topic.ESTIMATE_CHUNK, Topic.DATABASE,
+             Topic.CHUNK, Topic.ACK, Topic.COMMAND):  # fmt: skip
         return role == "ground"
     if t in (Topic.STATE, Topic.PLAN, Topic.DROP, Topic.MEASUREMENT):
         return role == "agent" and parsed.node == node

@@ -25,6 +25,9 @@ from swarm.bus import (
     database_key,
     drifter_key,
     drop_key,
+    estimate_announce_key,
+    estimate_chunk_key,
+    estimate_chunks_selector,
     estimate_key,
     measurement_key,
     message_type,
@@ -42,6 +45,8 @@ from swarm.messages import (
     DatabaseChunk,
     DrifterFix,
     DropEvent,
+    EstimateAnnounce,
+    EstimateChunk,
     FloodEstimate,
     Measurement,
     MissionClock,
@@ -54,6 +59,20 @@ SHA = hashlib.sha256(b"db").hexdigest()
 # (built key, expected string, topic, parts, carried type)
 CASES: list[tuple[str, str, Topic, dict[str, Any], type | None]] = [
     (estimate_key("m1"), "swarm/m1/ground/estimate", Topic.ESTIMATE, {}, FloodEstimate),
+    (
+        estimate_announce_key("m1"),
+        "swarm/m1/ground/estimate/announce",
+        Topic.ESTIMATE_ANNOUNCE,
+        {},
+        EstimateAnnounce,
+    ),
+    (
+        estimate_chunk_key("m1", SHA, 0),
+        f"swarm/m1/ground/estimate/{SHA}/0",
+        Topic.ESTIMATE_CHUNK,
+        {"sha256": SHA, "index": 0},
+        EstimateChunk,
+    ),
     (database_key("m1"), "swarm/m1/ground/pce", Topic.DATABASE, {}, DatabaseAnnounce),
     (
         chunk_key("m1", SHA, 12),
@@ -137,6 +156,10 @@ def test_selectors() -> None:
     assert alive_selector("m") == "swarm/m/alive/**"
     assert alive_selector("m", "agent") == "swarm/m/alive/agent/**"
     assert chunks_selector("m", SHA) == f"swarm/m/ground/pce/{SHA}/*"
+    assert estimate_chunks_selector("m", SHA) == f"swarm/m/ground/estimate/{SHA}/*"
+    assert estimate_chunks_selector("m") == "swarm/m/ground/estimate/*/*"
+    with pytest.raises(KeyExprError):
+        estimate_chunks_selector("m", "announce")
     assert mission_selector("m") == "swarm/m/**"
     with pytest.raises(KeyExprError):
         alive_selector("m", "*")
@@ -269,6 +292,8 @@ def test_round_trip_of_any_ids(
         Topic.ESTIMATE: {},
         Topic.DATABASE: {},
         Topic.CHUNK: {"sha256": sha, "index": index},
+        Topic.ESTIMATE_ANNOUNCE: {},
+        Topic.ESTIMATE_CHUNK: {"sha256": sha, "index": index},
         Topic.ALIVE: {"role": role, "node": node},
         Topic.CLOCK: {},
         Topic.COMMAND: {},
