@@ -91,6 +91,7 @@ from agents.report import (
 from agents.sensors import Sensor
 from agents.swarm_view import SwarmView
 from agents.vehicles import Vehicle, VehicleStatus
+from swarm.bus.estimates import EstimateReceiver
 from swarm.bus.keys import (
     ack_key,
     agents_selector,
@@ -264,7 +265,8 @@ class Agent:
         m = self.mission
         sub = self.t.subscribe
         self._subs += [
-            sub(estimate_key(m), self._on_estimate),
+            sub(estimate_key(m), self._on_estimate),  # small ones; large ones in chunks:
+            EstimateReceiver(self.t, self._on_estimate, worker=self._worker).subscribe(),
             sub(database_key(m), self._on_announce),
             sub(ack_key(m, self.id), self._on_ack),
             sub(agents_selector(m, "state"), self._on_state, reliable=False),

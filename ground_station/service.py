@@ -26,7 +26,15 @@ in the process, the in-memory bus in unit tests) and any
    way the flood predicted at the estimate goes with it: depth, velocity and
    flooded mask from the latest measured step to the database's last (older
    steps are of no use to a planner, and they would double the payload).
-   The estimate is stored, then published with a new version.
+   The estimate is stored, then published with a new version: as one
+   reliable sample on ``ground/estimate`` when its payload is at most
+   ``estimate_sample_max_bytes`` (1 MiB, what one database chunk is sized to
+   carry within a second on a 10 Mbit/s radio), else packed (quantised and
+   compressed, :mod:`swarm.messages.packing`; a 200 x 200 estimate goes from
+   25 MB to about 1 MB) and served in chunks from a queryable that holds the
+   last two versions, announced reliably on ``ground/estimate/announce``
+   (:mod:`swarm.bus.transfer`; agents fetch it with resume,
+   :mod:`swarm.bus.estimates`).
 
 Handlers run in the bus's threads; one lock guards the service's state.
 A handler's failure is logged and counted by the bus, never fatal.
@@ -46,10 +54,26 @@ import numpy as np
 
 from ground_station.estimator import PosteriorEstimator
 from ground_station.store import MissionStore
-from swarm.bus.keys import ack_key, agents_selector, database_key, estimate_key
+from swarm.bus.keys import (
+    ack_key,
+    agents_selector,
+    database_key,
+    estimate_announce_key,
+    estimate_key,
+)
 from swarm.bus.node import SequenceCounter, Subscription, Transport, database_chunks, serve_database
+from swarm.bus.transfer import ESTIMATE_CHUNK_BYTES, ChunkServer, estimate_chunks, estimate_server
 from swarm.errors import InputError
-from swarm.messages import Ack, DropEvent, FloodEstimate, Measurement, Message
+from swarm.messages import (
+    MAX_CHUNK_BYTES,
+    Ack,
+    DropEvent,
+    FloodEstimate,
+    Measurement,
+    Message,
+    MessageError,
+    encode,
+)
 from swarm.pce.database import CoefficientDatabase, file_sha256, read_database
 from swarm.sensing.design import criterion
 from swarm.sensing.inverse import (
@@ -94,6 +118,11 @@ class GroundConfig:
         Worlds the model error is calibrated on at start.
     draft_m : float
         The drifters' draft, m (the calibration's water).
+    estimate_sample_max_bytes : int
+        Largest estimate payload published as one sample, bytes; a larger one is
+        packed and sent in chunks (module docstring).
+    estimate_chunk_bytes : int
+        Bytes per chunk of a packed estimate.
     """
 
     estimate_period_s: float = 1.0
@@ -105,6 +134,8 @@ class GroundConfig:
     local_steps: int = 6
     calibration_seeds: int = 10
     draft_m: float = 0.05
+    estimate_sample_max_bytes: int = 1 << 20
+    estimate_chunk_bytes: int = ESTIMATE_CHUNK_BYTES
 
     def check(self) -> None:
         """InputError naming the first bad setting."""
@@ -118,6 +149,10 @@ class GroundConfig:
             raise InputError(f"model_error_scale must be >= 0, got {self.model_error_scale}")
         if self.database_version < 1:
             raise InputError(f"database_version must be >= 1, got {self.database_version}")
+        if self.estimate_sample_max_bytes < 0:
+            raise InputError("estimate_sample_max_bytes must be >= 0")
+        if not 1 <= self.estimate_chunk_bytes <= MAX_CHUNK_BYTES:
+            raise InputError(f"estimate_chunk_bytes must be in [1, {MAX_CHUNK_BYTES}]")
 
 
 class GroundStation:
@@ -157,6 +192,9 @@ class GroundStation:
         #: one entry per published estimate: version, time, measurements, xi, bounds, criterion
         self.history: list[dict[str, Any]] = []
         self._subs: list[Subscription] = []
+        self._chunks: ChunkServer | None = None  # the packed estimates served
+        #: how each estimate went out: version, "sample" or "chunks", payload and sent bytes
+        self.sent: list[dict[str, Any]] = []
         #: called with (estimate, criterion or None) after each estimate is published
         self.listeners: list[Callable[[FloodEstimate, float | None], None]] = []
         #: called with each drop and measurement received, once stored (re-sent copies too)
@@ -209,6 +247,7 @@ class GroundStation:
         for s in self._subs:
             s.close()
         self._subs.clear()
+        self._chunks = None
 
     def run(self, stop: threading.Event, *, poll_s: float = 0.05) -> None:
         """Call :meth:`tick` until ``stop`` is set."""
@@ -423,7 +462,7 @@ class GroundStation:
                 "criterion": crit,
             }
         )  # fmt: skip
-        self.transport.publish_reliable(estimate_key(self.mission), msg)
+        self._send(msg)
         for listener in self.listeners:
             try:
                 listener(msg, crit)
@@ -436,3 +475,30 @@ class GroundStation:
             np.round(msg.xi, 3).tolist(),
         )
         return msg
+
+    def _send(self, msg: FloodEstimate) -> None:
+        """Publish ``msg``: one sample if small enough, else packed in chunks (module docstring)."""
+        try:
+            size = len(encode(msg))
+        except MessageError:  # over the largest sample: chunks only
+            size = -1
+        m = self.mission
+        if 0 <= size <= self.cfg.estimate_sample_max_bytes:
+            self.transport.publish_reliable(estimate_key(m), msg)
+            self.sent.append({"version": msg.version, "as": "sample", "payload": size,
+                              "bytes": size})  # fmt: skip
+            return
+        announce, chunks = estimate_chunks(
+            msg, seq=self._seq, chunk_size=self.cfg.estimate_chunk_bytes, now=self.clock
+        )
+        if self._chunks is None:
+            self._chunks = estimate_server(self.transport, keep=2)
+            self._subs.append(self._chunks)
+        self._chunks.add(chunks)
+        self.transport.publish_reliable(estimate_announce_key(m), announce)
+        self.sent.append({"version": msg.version, "as": "chunks", "payload": size,
+                          "bytes": announce.size_bytes, "chunks": announce.n_chunks})  # fmt: skip
+        log.info(
+            "ground: estimate v%d packed from %d to %d bytes in %d chunks",
+            msg.version, size, announce.size_bytes, announce.n_chunks,
+        )  # fmt: skip

@@ -238,7 +238,7 @@ class _Monitor:
         *, proto: str = "tcp", bus_config: Path | None = None,
     ) -> None:  # fmt: skip
         from swarm.bus.config import BusConfig
-        from swarm.bus.keys import agents_selector, clock_key, estimate_key
+        from swarm.bus.keys import agents_selector, clock_key, estimate_announce_key, estimate_key
         from swarm.bus.node import BusNode
 
         cfg = BusConfig.from_args([], [f"{proto}/127.0.0.1:{ground_port}"], bus_config, environ={})
@@ -252,6 +252,7 @@ class _Monitor:
         self._silences: list[dict[str, Any]] = []
         self.node.subscribe(agents_selector(mission, "state"), self._state, reliable=False)
         self.node.subscribe(estimate_key(mission), self._estimate)
+        self.node.subscribe(estimate_announce_key(mission), self._estimate)  # chunked ones
         self.node.subscribe(clock_key(mission), self._clock)
 
     def _state(self, _key: str, msg: Any) -> None:

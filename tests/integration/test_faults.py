@@ -57,6 +57,7 @@ from swarm.bus.keys import (
     agents_selector,
     database_key,
     drop_key,
+    estimate_announce_key,
     estimate_key,
     measurement_key,
     plan_key,
@@ -68,6 +69,7 @@ from swarm.messages import (
     DatabaseAnnounce,
     DecodeStats,
     DropEvent,
+    EstimateAnnounce,
     FloodEstimate,
     Measurement,
     Message,
@@ -411,19 +413,21 @@ def _observe_main(endpoint: str, mission: str, keys: str | None = None) -> int:
         out.put({"t": time.time(), "kind": "state", "payload": body(sample)})
 
     def on_estimate(sample: zenoh.Sample) -> None:
-        out.put({"t": time.time(), "kind": "estimate", "payload": body(sample)})
+        out.put({"t": time.time(), "kind": "estimate", "payload": body(sample),
+                 "chunked": str(sample.key_expr) == estimate_announce_key(mission)})  # fmt: skip
 
     with zenoh.open(conf) as session:
         session.declare_subscriber(agents_selector(mission, "state"), on_state)
         # as the agents subscribe: an estimate published before this router's route to a
         # (restarted) ground exists comes from the ground's cache, not only live ones
-        zext.declare_advanced_subscriber(
-            session,
-            estimate_key(mission),
-            on_estimate,
-            history=zext.HistoryConfig(detect_late_publishers=True),
-            recovery=zext.RecoveryConfig(periodic_queries=None, heartbeat=True),
-        )
+        for key in (estimate_key(mission), estimate_announce_key(mission)):  # one sample, chunked
+            zext.declare_advanced_subscriber(
+                session,
+                key,
+                on_estimate,
+                history=zext.HistoryConfig(detect_late_publishers=True),
+                recovery=zext.RecoveryConfig(periodic_queries=None, heartbeat=True),
+            )
         while True:
             item = out.get()
             try:
@@ -433,7 +437,11 @@ def _observe_main(endpoint: str, mission: str, keys: str | None = None) -> int:
                             "version": st.estimate_version, "queue": st.queue_depth,
                             "plan_step": st.plan_step, "mode": st.mode}  # fmt: skip
                 else:
-                    est = decode(item["payload"], FloodEstimate)
+                    est = (
+                        decode(item["payload"], EstimateAnnounce)
+                        if item["chunked"]
+                        else decode(item["payload"], FloodEstimate)
+                    )
                     line = {"t": item["t"], "kind": "estimate", "version": est.version,
                             "time": est.time, "n": est.n_measurements}  # fmt: skip
             except Exception as e:  # a bad payload is the test's business: say it

@@ -9,10 +9,12 @@ import pytest
 
 from ground_station.service import GroundConfig, GroundStation
 from ground_station.store import SQLiteStore
-from swarm.bus.keys import measurement_key
+from swarm.bus.estimates import EstimateReceiver
+from swarm.bus.keys import estimate_key, measurement_key
 from swarm.bus.memory import MemoryBus
+from swarm.errors import InputError
 from swarm.flood.scenario import load_scenario
-from swarm.messages import Measurement
+from swarm.messages import FloodEstimate, Measurement
 from swarm.pce.build import build_database
 
 MISSION = "m1"
@@ -102,3 +104,44 @@ def test_the_posterior_estimate_carries_intervals_and_the_local_surrogate(
     assert ground.posterior.posterior.n_obs == 4
     sd = np.sqrt(np.diag(est.cov))
     assert (sd < 1.0).all()  # the reads informed the prior
+
+
+@pytest.mark.parametrize("sample_max", [1 << 30, 0])
+def test_estimates_go_as_one_sample_or_in_chunks_by_size(
+    tmp_path: Path, database: Path, sample_max: int
+) -> None:
+    """Under ``estimate_sample_max_bytes`` an estimate is one sample on ``ground/estimate``;
+    over it, packed chunks announced on ``ground/estimate/announce``, which an agent's
+    receiver fetches whole; either way the agent ends with the estimate."""
+    bus = MemoryBus()
+    uav = bus.transport("uav1", mission=MISSION)
+    samples: list[FloodEstimate] = []
+    fetched: list[FloodEstimate] = []
+    uav.subscribe(estimate_key(MISSION), lambda k, m: samples.append(m))  # type: ignore[arg-type]
+    receiver = EstimateReceiver(uav, lambda k, m: fetched.append(m), worker=lambda job: job())  # type: ignore[arg-type]
+    receiver.subscribe()
+    ground = GroundStation(
+        bus.transport("ground", mission=MISSION, role="ground"),
+        SQLiteStore(tmp_path / "ground.sqlite", MISSION), database,
+        GroundConfig(estimate_period_s=0.0, estimator="pce", estimate_sample_max_bytes=sample_max,
+                     estimate_chunk_bytes=8 << 10),
+        clock=lambda: 1000.0,
+    )  # fmt: skip
+    ground.start()
+    uav.publish_reliable(measurement_key(MISSION, "uav1"), _measurement(0, (10, 20), 30.0, 20.0))
+    assert ground.tick()
+    sent = ground.estimate
+    assert sent is not None and sent.version == 2
+    got = samples if sample_max else fetched
+    assert [e.version for e in got] == [1, 2] and not (fetched if sample_max else samples)
+    assert [s["as"] for s in ground.sent] == ["sample" if sample_max else "chunks"] * 2
+    if sample_max:
+        assert got[-1] == sent
+    else:
+        assert ground.sent[-1]["bytes"] < ground.sent[-1]["payload"] / 3
+        assert ground.sent[-1]["chunks"] >= 2 and receiver.snapshot()["fetched"] == 2
+        assert np.abs(got[-1].velocity - sent.velocity)[sent.depth >= 0.01].max() <= 5e-4 + 1e-6
+        assert np.array_equal(got[-1].flooded, sent.flooded) and got[-1].time == sent.time
+    ground.close()
+    with pytest.raises(InputError, match="estimate_chunk_bytes"):
+        GroundConfig(estimate_chunk_bytes=0).check()
