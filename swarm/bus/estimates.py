@@ -30,8 +30,9 @@ Bad input
     the transport (:attr:`~swarm.bus.transport.Transport.stats`) and never
     reach the fetch; a chunk of another file or index is counted as
     ``bad_chunks``; a file that does not match its hash is fetched again
-    (``bad_files``); one that does not unpack is counted in the transport's
-    stats (reason ``packing``, or the decoder's) and dropped. None of it raises.
+    (``bad_files``; given up the second time); one that does not unpack is
+    counted in the transport's stats (reason ``packing``, or the decoder's)
+    and dropped. None of it raises.
 """
 
 from __future__ import annotations
@@ -79,6 +80,7 @@ class _Fetch:
     superseder: bool  # it replaced an unfinished fetch: finished unless it stalls
     last_progress: float
     stalled: bool = False  # its last query brought nothing
+    bad_files: int = 0  # complete files that did not match the hash
 
     @property
     def version(self) -> int:
@@ -236,6 +238,9 @@ class EstimateReceiver:
             log.warning("estimate v%d: %s", job.version, e)
             with self._lock:
                 self._counts["bad_files"] += 1
+            job.bad_files += 1
+            if job.bad_files >= 2:  # the same bad file again: the server's copy is bad
+                self._drop(job, "its chunks twice did not make the announced file")
             return
         key = estimate_announce_key(a.mission)
         try:

@@ -283,6 +283,7 @@ class ChunkFetch:
         self._type = chunk_type
         self._key_of = key_of
         self.got: dict[int, bytes] = {}
+        self._held = 0
         #: chunk bytes received (those of chunks dropped as bad included)
         self.bytes_received = 0
         #: replies dropped: another file, index or chunk count than the key's
@@ -301,8 +302,8 @@ class ChunkFetch:
 
     @property
     def held_bytes(self) -> int:
-        """Bytes of the chunks held."""
-        return sum(map(len, self.got.values()))
+        """Bytes of the chunks held (safe to read from another thread)."""
+        return self._held
 
     @property
     def complete(self) -> bool:
@@ -323,6 +324,8 @@ class ChunkFetch:
                 and msg.n_chunks == a.n_chunks
                 and msg.src == a.src
             ):
+                if index not in self.got:
+                    self._held += len(msg.data)
                 self.got[index] = msg.data
                 return True
             self.bad_chunks += 1
@@ -364,6 +367,7 @@ class ChunkFetch:
         data = b"".join(self.got[i] for i in range(a.n_chunks))
         if len(data) != a.size_bytes or hashlib.sha256(data).hexdigest() != a.sha256:
             self.got.clear()
+            self._held = 0
             raise BusError(f"file {a.sha256[:12]}: the chunks do not make the announced file")
         return data
 

@@ -233,3 +233,28 @@ def test_a_version_without_progress_is_given_up(
     r = receiver(Hooked(uav, later), got, give_up_s=25.0, clock=lambda: now[0])
     r.announced(estimate_announce_key(M), ground.publish(1))
     assert got == [] and r.snapshot()["failed"] == 1 and r.snapshot()["misses"] == 3
+
+
+def test_a_file_whose_chunks_never_match_its_hash_is_given_up(
+    mission: tuple[MemoryBus, Ground, MemoryTransport],
+) -> None:
+    _, ground, uav = mission
+    got: list[FloodEstimate] = []
+    r = receiver(uav, got)
+    sha, good = file_chunks(
+        os.urandom(2000), EstimateChunk, src="ground", mission=M, seq=SequenceCounter(70),
+        chunk_size=1000,
+    )  # fmt: skip
+    forged = [
+        EstimateChunk.of(os.urandom(1000), src="ground", seq=80 + c.index, time=1.0, mission=M,
+                         sha256=sha, index=c.index, n_chunks=c.n_chunks)
+        for c in good
+    ]  # fmt: skip
+    ground.server.add(forged)
+    ground.t.publish_reliable(estimate_announce_key(M), EstimateAnnounce(
+        src="ground", seq=99, time=1.0, mission=M, version=3, database_sha256=sha,
+        n_measurements=0, encoding="zstd-q1", sha256=sha, size_bytes=2000,
+        unpacked_bytes=5000, chunk_size=1000, n_chunks=2,
+    ))  # fmt: skip
+    snap = r.snapshot()
+    assert got == [] and snap["bad_files"] == 2 and snap["failed"] == 1 and snap["chunks"] == 4

@@ -56,6 +56,7 @@ def test_round_trip_within_half_a_step_and_dry_cells_zeroed() -> None:
     assert dv[wet].max() <= step / 2 + 1e-6
     assert (back.velocity[~wet] == 0).all() and (est.velocity[~wet] != 0).any()
     jac_wet = wet[:L]
+    assert est.local_jacobian is not None and back.local_jacobian is not None
     assert np.abs(back.local_jacobian - est.local_jacobian)[jac_wet].max() <= step / 2 + 1e-6
     assert (back.local_jacobian[~jac_wet] == 0).all()
     assert est.local_error is not None and back.local_error is not None
