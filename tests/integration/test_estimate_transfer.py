@@ -11,17 +11,23 @@ import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from swarm.bus.config import BusConfig
 from swarm.bus.estimates import EstimateReceiver
-from swarm.bus.keys import estimate_announce_key
+from swarm.bus.keys import estimate_announce_key, estimate_chunks_selector
 from swarm.bus.linkemu import LinkEmulator
 from swarm.bus.node import BusNode, SequenceCounter
 from swarm.bus.transfer import estimate_chunks, estimate_server
-from swarm.messages import EstimateAnnounce, FloodEstimate, Message, encode
+from swarm.messages import EstimateAnnounce, EstimateChunk, FloodEstimate, Message, encode
+from tests.integration.test_security import M as SEC
+from tests.integration.test_security import Mission, keys
+from tests.unit.messages.test_packing import estimate as small_estimate
+
+__all__ = ["keys"]  # the secured mission's keys (a fixture of test_security)
 
 M = "xfer"
 T, L, N, K = 20, 6, 200, 4
@@ -136,3 +142,35 @@ def test_a_cut_link_resumes_the_fetch(link: tuple[BusNode, BusNode, LinkEmulator
     assert got[0].version == 1 and snap["fetched"] == 1
     assert snap["bytes"] == announce.size_bytes  # the chunks held were not fetched again
     assert snap["misses"] >= 1 and held >= 1
+
+
+def test_signed_chunks_and_a_relay_that_forges_them(keys: Path) -> None:
+    """Secured nodes, G - uav2 - uav1: uav2 relays and also answers uav1's chunk queries with
+    forged chunks under the ground's name. uav1 drops them (signed by uav2, which may not
+    write ground keys), counts them, and still builds the ground's estimate."""
+    mission = Mission(keys)
+    try:
+        g = mission.node("ground", "ground", listen=True)
+        relay = mission.node("uav2", "agent", listen=True, connect=("ground",))
+        uav = mission.node("uav1", "agent", connect=("uav2",))
+        assert wait_until(lambda: uav.link_state("ground") == "relayed", 10)
+        est = small_estimate(version=2, mission=SEC)
+        announce, chunks = estimate_chunks(est, seq=SequenceCounter(), chunk_size=2000)
+
+        def forge(asked: str, _req: Message | None) -> list[tuple[str, Message]]:
+            i = int(asked.rsplit("/", 1)[1])
+            fake = EstimateChunk.of(b"forged" * 50, src="ground", seq=10**6 + i, time=1.0,
+                                    mission=SEC, sha256=announce.sha256, index=i,
+                                    n_chunks=announce.n_chunks)  # fmt: skip
+            return [(asked, fake)]
+
+        relay.declare_queryable(estimate_chunks_selector(SEC, announce.sha256), forge)
+        r, got, done = receive(uav)
+        estimate_server(g).add(chunks)
+        g.publish_reliable(estimate_announce_key(SEC), announce)
+        assert done.wait(30), r.snapshot()
+        assert got[0].version == 2 and np.array_equal(got[0].flooded, est.flooded)
+        assert r.snapshot()["bytes"] == announce.size_bytes  # no forged byte was taken
+        assert wait_until(lambda: uav.stats.count(reason="unauthorized") >= announce.n_chunks, 5)
+    finally:
+        mission.close()
