@@ -112,6 +112,10 @@ def test_who_may_write_what() -> None:
     )
     assert not may_write("monitor", "mon", f"{m}/agent/mon/state")
     assert not may_write("ground", "ground", "not/a/key")
+    sha = "ab" * 32
+    for key in (f"{m}/ground/estimate/announce", f"{m}/ground/estimate/{sha}/3"):
+        assert may_write("ground", "ground", key)
+        assert not may_write("agent", "uav1", key) and not may_write("world", "world", key)
 
 
 def test_only_the_world_answers_drifter_reads(keys: Path) -> None:
