@@ -443,7 +443,8 @@ def _observe_main(endpoint: str, mission: str, keys: str | None = None) -> int:
                         else decode(item["payload"], FloodEstimate)
                     )
                     line = {"t": item["t"], "kind": "estimate", "version": est.version,
-                            "time": est.time, "n": est.n_measurements}  # fmt: skip
+                            "time": est.time, "n": est.n_measurements,
+                            "chunked": item["chunked"]}  # fmt: skip
             except Exception as e:  # a bad payload is the test's business: say it
                 line = {"t": item["t"], "kind": "bad", "error": str(e)}
             print(json.dumps(line), flush=True)
@@ -835,7 +836,12 @@ def test_ground_restart_loses_no_acknowledged_measurement(ground_restart: dict[s
     # estimates continue with new versions after the restart, none reused
     assert final["estimate_version"] > first["estimate_version"]
     assert [v for v, _ in r["rows"]["estimates"]] == list(range(1, final["estimate_version"] + 1))
-    assert versions == sorted(set(versions)), versions
+    # each version once; in order on each key (one sample, or announced in chunks: Zenoh
+    # orders a publisher's samples on one key, not across two)
+    assert len(versions) == len(set(versions)), versions
+    for chunked in (False, True):
+        on_key = [x["version"] for x in r["estimates"] if x["chunked"] is chunked]
+        assert on_key == sorted(on_key), (chunked, on_key)
     assert any(v > first["estimate_version"] for v in versions), versions
 
 
