@@ -147,6 +147,12 @@ def _summary(
         "drops": counts.drops,
         "estimates": counts.estimates,
         "duplicates": counts.duplicates,
+        # how the estimates went out: one sample, or packed in chunks (the last one's sizes)
+        "estimates_sent": {
+            "sample": sum(e["as"] == "sample" for e in ground.sent),
+            "chunks": sum(e["as"] == "chunks" for e in ground.sent),
+            "last": ground.sent[-1] if ground.sent else None,
+        },
         "rejected": ground.rejected,
         "bus": node.counters.snapshot(),
         "bad_messages": node.stats.snapshot(),

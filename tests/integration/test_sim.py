@@ -34,6 +34,9 @@ def test_sim_lands_every_measurement_once_and_relays_a_cut_agent(tmp_path: Path)
     assert rep["plan_disagreements_same_inputs"] == 0
     assert rep["estimate_version"] >= 2
     assert rep["ground"]["bad_messages"]["dropped"] == 0
+    # the canyon's estimates with their local surrogate are over 1 MiB: packed, in chunks
+    sent = rep["ground"]["estimates_sent"]
+    assert sent["chunks"] >= 1 and sent["last"]["bytes"] < sent["last"]["payload"] / 10
     # the hidden truth came from the world process, and only its summary names it
     world = json.loads((out / "world" / "world.json").read_text())
     assert rep["param_truth"] == world["param_truth"] and world["served"]["reads"] >= 15 - not_flown
