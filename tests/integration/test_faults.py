@@ -57,6 +57,7 @@ from swarm.bus.keys import (
     agents_selector,
     database_key,
     drop_key,
+    estimate_announce_key,
     estimate_key,
     measurement_key,
     plan_key,
@@ -68,6 +69,7 @@ from swarm.messages import (
     DatabaseAnnounce,
     DecodeStats,
     DropEvent,
+    EstimateAnnounce,
     FloodEstimate,
     Measurement,
     Message,
@@ -411,19 +413,21 @@ def _observe_main(endpoint: str, mission: str, keys: str | None = None) -> int:
         out.put({"t": time.time(), "kind": "state", "payload": body(sample)})
 
     def on_estimate(sample: zenoh.Sample) -> None:
-        out.put({"t": time.time(), "kind": "estimate", "payload": body(sample)})
+        out.put({"t": time.time(), "kind": "estimate", "payload": body(sample),
+                 "chunked": str(sample.key_expr) == estimate_announce_key(mission)})  # fmt: skip
 
     with zenoh.open(conf) as session:
         session.declare_subscriber(agents_selector(mission, "state"), on_state)
         # as the agents subscribe: an estimate published before this router's route to a
         # (restarted) ground exists comes from the ground's cache, not only live ones
-        zext.declare_advanced_subscriber(
-            session,
-            estimate_key(mission),
-            on_estimate,
-            history=zext.HistoryConfig(detect_late_publishers=True),
-            recovery=zext.RecoveryConfig(periodic_queries=None, heartbeat=True),
-        )
+        for key in (estimate_key(mission), estimate_announce_key(mission)):  # one sample, chunked
+            zext.declare_advanced_subscriber(
+                session,
+                key,
+                on_estimate,
+                history=zext.HistoryConfig(detect_late_publishers=True),
+                recovery=zext.RecoveryConfig(periodic_queries=None, heartbeat=True),
+            )
         while True:
             item = out.get()
             try:
@@ -433,9 +437,14 @@ def _observe_main(endpoint: str, mission: str, keys: str | None = None) -> int:
                             "version": st.estimate_version, "queue": st.queue_depth,
                             "plan_step": st.plan_step, "mode": st.mode}  # fmt: skip
                 else:
-                    est = decode(item["payload"], FloodEstimate)
+                    est = (
+                        decode(item["payload"], EstimateAnnounce)
+                        if item["chunked"]
+                        else decode(item["payload"], FloodEstimate)
+                    )
                     line = {"t": item["t"], "kind": "estimate", "version": est.version,
-                            "time": est.time, "n": est.n_measurements}  # fmt: skip
+                            "time": est.time, "n": est.n_measurements,
+                            "chunked": item["chunked"]}  # fmt: skip
             except Exception as e:  # a bad payload is the test's business: say it
                 line = {"t": item["t"], "kind": "bad", "error": str(e)}
             print(json.dumps(line), flush=True)
@@ -827,7 +836,12 @@ def test_ground_restart_loses_no_acknowledged_measurement(ground_restart: dict[s
     # estimates continue with new versions after the restart, none reused
     assert final["estimate_version"] > first["estimate_version"]
     assert [v for v, _ in r["rows"]["estimates"]] == list(range(1, final["estimate_version"] + 1))
-    assert versions == sorted(set(versions)), versions
+    # each version once; in order on each key (one sample, or announced in chunks: Zenoh
+    # orders a publisher's samples on one key, not across two)
+    assert len(versions) == len(set(versions)), versions
+    for chunked in (False, True):
+        on_key = [x["version"] for x in r["estimates"] if x["chunked"] is chunked]
+        assert on_key == sorted(on_key), (chunked, on_key)
     assert any(v > first["estimate_version"] for v in versions), versions
 
 
