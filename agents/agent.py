@@ -31,33 +31,30 @@ One planning step ``s`` (mission time ``[s dT, (s + 1) dT)``)
 Joint planning without a central planner
     At each planning step every agent solves the same joint problem from the
     state the swarm shares: the team (itself and every peer whose state it
-    heard within ``peer_timeout_s``, sorted by id), each member's position (its
-    last drop cell, from the drop events every agent publishes, or where the
-    team's last plan moved it without a drop, else its start cell), and the latest
-    flood estimate (its version, parameters and covariance, which hold every past
-    measurement). The planner (:mod:`agents.planning`) is deterministic, so agents with
-    the same view choose the same plan; each flies its own row. A peer that
-    went silent is dropped from the team and planned around; the separation
-    rule keeps two agents out of one cell. A joint plan that fails is logged
-    and listed in the report (step, team, reason); the agent then measures
+    heard within ``peer_timeout_s``, sorted by id), each member's position (its last drop
+    cell, from the drop events every agent publishes, or where the team's last plan moved it
+    without a drop, else its start cell), and the latest flood estimate (its version,
+    parameters and covariance, which hold every past measurement). The planner
+    (:mod:`agents.planning`) is deterministic, so agents with the same view choose the same
+    plan; each flies its own row. A peer that went silent is dropped from the team and
+    planned around; the separation rule keeps two agents out of one cell. A joint plan that
+    fails is logged and listed in the report (step, team, reason); the agent then measures
     where it is.
 
 Store-and-forward, and the report
-    Drops and measurements go through the outbox (:class:`~agents.progress.Courier`)
-    until the ground acknowledges them; the outbox and the progress file
-    survive a crash, so an agent restarted with the same id resumes at the
-    next step. :class:`~agents.report.AgentReport` is written to
-    ``<data_dir>/report.json`` whenever the progress changes and on
-    :meth:`Agent.close`, so it outlives the process.
+    Drops and measurements go through the outbox (:class:`~agents.progress.Courier`) until
+    the ground acknowledges them; the outbox and the progress file survive a crash, so an
+    agent restarted with the same id resumes at the next step.
+    :class:`~agents.report.AgentReport` is written to ``<data_dir>/report.json`` whenever
+    the progress changes and on :meth:`Agent.close`, so it outlives the process.
 
 The operator's commands
-    :class:`~swarm.messages.OperatorCommand` on ``ground/command``: ``hold``
-    stops the vehicle where it is and starts no step until ``resume`` (the
-    steps that pass are skipped; drifters already dropped are still read);
-    ``recall`` flies straight home and ends the mission. Each command id is
-    applied once; the command in force is in every
-    :class:`~swarm.messages.AgentState` and in the progress file. Peers leave
-    a held or recalled agent out of the team.
+    :class:`~swarm.messages.OperatorCommand` on ``ground/command``: ``hold`` stops the
+    vehicle where it is and starts no step until ``resume`` (the steps that pass are
+    skipped; drifters already dropped are still read); ``recall`` flies straight home and
+    ends the mission. Each command id is applied once; the command in force is in every
+    :class:`~swarm.messages.AgentState` and in the progress file. Peers leave a held or
+    recalled agent out of the team.
 """
 
 from __future__ import annotations
