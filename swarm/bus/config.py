@@ -71,7 +71,9 @@ __all__ = [
 ]
 
 #: Link protocols accepted in endpoints.
-PROTOCOLS = ("tcp", "udp", "tls")
+PROTOCOLS = ("tcp", "udp", "tls", "quic")
+#: Protocols of the mission's TLS material: ``quic/`` runs TLS 1.3 inside (it needs ``tls``).
+_SECURE = ("tls", "quic")
 #: Zenoh's default ``transport/link/rx/max_message_size``, bytes (1 GiB).
 DEFAULT_MAX_MESSAGE_BYTES = 1 << 30
 
@@ -127,7 +129,8 @@ def parse_endpoint(endpoint: object, *, what: str = "endpoint", listen: bool = F
     Parameters
     ----------
     endpoint : str
-        E.g. ``"tcp/127.0.0.1:7447"``, ``"udp/[::1]:7447"``, ``"tls/ground.local:7447"``.
+        E.g. ``"tcp/127.0.0.1:7447"``, ``"udp/[::1]:7447"``, ``"tls/ground.local:7447"``,
+        ``"quic/ground.local:7447"``.
     what : str
         How the endpoint is named in an error (``"listen endpoint"``, ...).
     listen : bool
@@ -231,7 +234,9 @@ class BusConfig:
     tls : mapping or None
         Mutual TLS (``swarm keys init`` writes it): ``{"ca": ..., "cert": ...,
         "key": ...}``, PEM files. Every link is then TLS with client
-        certificates required both ways, and every endpoint must be ``tls/``.
+        certificates required both ways, and every endpoint must be ``tls/`` or ``quic/``
+        (QUIC over UDP, with the same certificates: Zenoh's ``transport/link/tls`` keys
+        apply to both). A ``quic/`` endpoint without ``tls`` is refused.
         Certificate names are not matched to host names (nodes are reached by
         addresses and aliases the certificates cannot all list): any
         certificate of the mission's CA is accepted at the link, and who may
@@ -313,14 +318,17 @@ class BusConfig:
                 ) from None
             extra[path] = value
         object.__setattr__(self, "extra", MappingProxyType(extra))
+        endpoints = (*self.listen, *self.connect)
+        why = "with tls set every endpoint must be tls/HOST:PORT or quic/HOST:PORT"
         if self.tls is not None:
             object.__setattr__(self, "tls", _files(self.tls, "tls", ("ca", "cert", "key")))
-            plain = [e for e in (*self.listen, *self.connect) if not e.startswith("tls/")]
-            if plain:
-                raise BusConfigError(
-                    f"endpoint {plain[0]!r}: with tls set every endpoint must be tls/HOST:PORT",
-                    setting="listen" if plain[0] in self.listen else "connect",
-                )
+            bad = [e for e in endpoints if e.split("/")[0] not in _SECURE]
+        else:
+            why = "quic/ needs the mission's certificates (tls: ca, cert, key; swarm keys init)"
+            bad = [e for e in endpoints if e.startswith("quic/")]
+        if bad:
+            where = "listen" if bad[0] in self.listen else "connect"
+            raise BusConfigError(f"endpoint {bad[0]!r}: {why}", setting=where)
         if self.signing is not None:
             if not isinstance(self.signing, Mapping):
                 raise BusConfigError(

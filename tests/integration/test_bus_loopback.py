@@ -111,10 +111,10 @@ def wait_until(pred: Callable[[], bool], timeout: float = WAIT) -> bool:
 class Child:
     """A node in its own OS process; it talks to the test in JSON lines on stdout."""
 
-    def __init__(self, *args: str) -> None:
+    def __init__(self, *args: str, module: str = "tests.integration.test_bus_loopback") -> None:
         self.args = args
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "tests.integration.test_bus_loopback", *args],
+            [sys.executable, "-m", module, *args],
             cwd=ROOT,
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,

@@ -84,6 +84,7 @@ def test_fields_reach_the_zenoh_config() -> None:
         "tcp/127.0.0.1:7447",
         "udp/192.168.1.10:7447",
         "tls/ground.local:7447",
+        "quic/ground.local:7447",
         "tcp/[::1]:7447",
         "tcp/[fe80::1%eth0]:7447",
         "udp/host-1:7447#iface=eth0",
@@ -101,7 +102,7 @@ def test_good_endpoints(endpoint: str) -> None:
         ("tcp/127.0.0.1", "expected <protocol>/<host>:<port>"),
         ("tcp/:7447", "expected <protocol>/<host>:<port>"),
         ("tcp/a b:7447", "expected <protocol>/<host>:<port>"),
-        ("http/127.0.0.1:7447", "protocol 'http' is not one of tcp, udp, tls"),
+        ("http/127.0.0.1:7447", "protocol 'http' is not one of tcp, udp, tls, quic"),
         ("tcp/127.0.0.1:70000", "port 70000"),
         ("tcp/127.0.0.1:0", "port 0 is not in 1 to 65535"),
         (7447, "expected a string"),
@@ -139,6 +140,57 @@ def test_listen_port_zero_is_allowed_but_not_for_connect() -> None:
 def test_bad_settings_are_named(kwargs: dict[str, Any], match: str) -> None:
     with pytest.raises(BusConfigError, match=match):
         BusConfig(**kwargs)
+
+
+@pytest.fixture
+def tls_files(tmp_path: Path) -> dict[str, str]:
+    """A tls section of files that exist (BusConfig checks only that; the real certificates
+    of ``swarm keys init`` are opened in tests/integration/test_bus_loopback.py)."""
+    out = {}
+    for name in ("ca", "cert", "key"):
+        (tmp_path / f"{name}.pem").write_text("-", "utf-8")
+        out[name] = str(tmp_path / f"{name}.pem")
+    return out
+
+
+def test_quic_endpoints_take_the_tls_material(tls_files: dict[str, str]) -> None:
+    cfg = BusConfig(listen=["quic/0.0.0.0:7447"], connect=["tls/10.0.0.1:7447",
+                    "quic/10.0.0.2:7447"], tls=tls_files)  # fmt: skip
+    conf = cfg.to_zenoh()
+    assert _get(conf, "listen/endpoints") == ["quic/0.0.0.0:7447"]
+    assert _get(conf, "connect/endpoints") == ["tls/10.0.0.1:7447", "quic/10.0.0.2:7447"]
+    # Zenoh's QUIC link reads the tls section (zenoh-link-commons/src/quic): the same keys
+    tls = "transport/link/tls"
+    assert _get(conf, f"{tls}/root_ca_certificate") == tls_files["ca"]
+    assert _get(conf, f"{tls}/listen_certificate") == _get(conf, f"{tls}/connect_certificate")
+    assert _get(conf, f"{tls}/enable_mtls") is True
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "setting", "match"),
+    [
+        ({"listen": ["quic/127.0.0.1:0"]}, "listen",
+         r"^endpoint 'quic/127.0.0.1:0': quic/ needs the mission's certificates \(tls: "),
+        ({"connect": ["tcp/10.0.0.1:7447", "quic/10.0.0.1:7447"]}, "connect",
+         r"^endpoint 'quic/10.0.0.1:7447': quic/ needs"),
+    ],
+)  # fmt: skip
+def test_quic_without_certificates_is_refused(
+    kwargs: dict[str, Any], setting: str, match: str
+) -> None:
+    with pytest.raises(BusConfigError, match=match) as info:
+        BusConfig(**kwargs)
+    assert info.value.setting == setting
+
+
+@pytest.mark.parametrize("plain", ["tcp/10.0.0.1:7447", "udp/10.0.0.1:7447"])
+def test_with_tls_a_plain_endpoint_is_refused(tls_files: dict[str, str], plain: str) -> None:
+    with pytest.raises(BusConfigError) as info:
+        BusConfig(connect=["quic/10.0.0.2:7447", plain], tls=tls_files)
+    assert str(info.value) == (
+        f"endpoint {plain!r}: with tls set every endpoint must be tls/HOST:PORT or quic/HOST:PORT"
+    )
+    assert info.value.setting == "connect"
 
 
 def test_zenoh_rejects_an_extra_setting_by_path() -> None:
