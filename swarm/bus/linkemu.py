@@ -47,6 +47,9 @@ Usage as a library::
         link.cut()
         link.restore()
 
+The datagram mode, for ``udp/`` and ``quic/`` links (real losses, reordering), is
+:mod:`swarm.bus.linkemu_udp`.
+
 From the command line (SIGUSR1 cuts or restores the link; Ctrl-C stops)::
 
     python -m swarm.bus.linkemu --upstream 127.0.0.1:7450 --listen 127.0.0.1:7451 \
@@ -65,8 +68,9 @@ import threading
 import time
 from collections import deque
 from types import FrameType
+from typing import Protocol
 
-__all__ = ["GilbertLoss", "LinkEmulator", "TokenBucket"]
+__all__ = ["GilbertLoss", "LinkEmulator", "TokenBucket", "add_link_arguments", "run_until_stopped"]
 
 #: Bytes read from a socket at once.
 _READ = 65536
@@ -100,6 +104,11 @@ class TokenBucket:
             self._v = max(self._v, now - self.burst_bytes / self.rate_Bps)
             self._v += n / self.rate_Bps
             return max(now, self._v)
+
+    def backlog_bytes(self, now: float) -> float:
+        """Bytes reserved that have not left by ``now`` (the queue in front of the bucket)."""
+        with self._lock:
+            return max(0.0, self._v - now) * self.rate_Bps
 
 
 class GilbertLoss:
@@ -140,19 +149,25 @@ class GilbertLoss:
 
     def attempts(self) -> int:
         """Transmissions of the next segment until one gets through (1: none lost)."""
-        if self._p_gb == 0.0:
-            self.sent += 1
-            return 1
         with self._lock:
-            k = 0
-            while True:
-                u = self._rng.random()
-                self._bad = u >= self._p_bg if self._bad else u < self._p_gb
+            k = 1
+            while self._step():
                 k += 1
-                self.sent += 1
-                if not self._bad:
-                    return k
-                self.lost += 1
+            return k
+
+    def lost_next(self) -> bool:
+        """Whether the next transmission (a datagram, sent once) is lost."""
+        with self._lock:
+            return self._step()
+
+    def _step(self) -> bool:
+        self.sent += 1
+        if self._p_gb == 0.0:
+            return False
+        u = self._rng.random()
+        self._bad = u >= self._p_bg if self._bad else u < self._p_gb
+        self.lost += self._bad
+        return self._bad
 
 
 def retransmission_delay(attempts: int, rto_s: float) -> float:
@@ -539,35 +554,42 @@ def _host_port(text: str) -> tuple[str, int]:
     return host or "127.0.0.1", int(port)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run one emulated link until Ctrl-C; SIGUSR1 cuts or restores it."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def add_link_arguments(parser: argparse.ArgumentParser, *, unit: str = "segments") -> None:
+    """The flags both modes share: ``--upstream``, ``--listen``, ``--rate-mbit``,
+    ``--delay-ms``, ``--buffer-kib``, ``--loss-pct``, ``--burst``, ``--seed``."""
     parser.add_argument("--upstream", type=_host_port, required=True, help="HOST:PORT to relay to")
     parser.add_argument(
         "--listen", type=_host_port, default=("127.0.0.1", 0), help="HOST:PORT (default: free port)"
     )
-    parser.add_argument("--rate-mbit", type=float, help="rate limit per direction, Mbit/s")
+    parser.add_argument("--rate-mbit", type=_positive, help="rate limit per direction, Mbit/s")
     parser.add_argument("--delay-ms", type=float, default=0.0, help="one-way delay, ms")
     parser.add_argument("--buffer-kib", type=int, help="queue per direction, KiB")
-    parser.add_argument("--loss-pct", type=float, default=0.0, help="segments lost, %%")
-    parser.add_argument("--burst", type=float, default=1.0, help="mean loss burst, segments")
+    parser.add_argument("--loss-pct", type=float, default=0.0, help=f"{unit} lost, %%")
+    parser.add_argument("--burst", type=float, default=1.0, help=f"mean loss burst, {unit}")
     parser.add_argument("--seed", type=int, default=None, help="seed of the losses")
-    args = parser.parse_args(argv)
-    if args.rate_mbit is not None and args.rate_mbit <= 0:
-        parser.error("--rate-mbit must be > 0")
+
+
+def _positive(text: str) -> float:
     try:
-        emu = LinkEmulator(
-            args.upstream,
-            rate_bps=None if args.rate_mbit is None else args.rate_mbit * 1e6,
-            delay_s=args.delay_ms / 1000.0,
-            buffer_bytes=None if args.buffer_kib is None else args.buffer_kib * 1024,
-            listen=args.listen,
-            loss=args.loss_pct / 100.0,
-            burst=args.burst,
-            seed=args.seed,
-        )
-    except (ValueError, OSError) as exc:
-        parser.error(str(exc))
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a number") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be > 0")
+    return value
+
+
+class _Link(Protocol):
+    @property
+    def is_cut(self) -> bool: ...
+    def cut(self) -> None: ...
+    def restore(self) -> None: ...
+    def close(self) -> None: ...
+    def stats(self) -> dict[str, int]: ...
+
+
+def run_until_stopped(emu: _Link) -> int:
+    """Run an emulated link until Ctrl-C; SIGUSR1 cuts or restores it. Exit status 0."""
 
     def toggle(signum: int, frame: FrameType | None) -> None:
         if emu.is_cut:
@@ -587,6 +609,27 @@ def main(argv: list[str] | None = None) -> int:
         emu.close()
         print(f"linkemu: {emu.stats()}", file=sys.stderr)
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run one emulated TCP link until Ctrl-C; SIGUSR1 cuts or restores it."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_link_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        emu = LinkEmulator(
+            args.upstream,
+            rate_bps=None if args.rate_mbit is None else args.rate_mbit * 1e6,
+            delay_s=args.delay_ms / 1000.0,
+            buffer_bytes=None if args.buffer_kib is None else args.buffer_kib * 1024,
+            listen=args.listen,
+            loss=args.loss_pct / 100.0,
+            burst=args.burst,
+            seed=args.seed,
+        )
+    except (ValueError, OSError) as exc:
+        parser.error(str(exc))
+    return run_until_stopped(emu)
 
 
 if __name__ == "__main__":

@@ -4,6 +4,8 @@ still delivers every byte once and in order, late by the retransmission timeouts
 from __future__ import annotations
 
 import socket
+import subprocess
+import sys
 import threading
 import time
 
@@ -86,3 +88,16 @@ def test_a_lossy_link_delivers_every_byte_in_order_late_by_its_timeouts(loss: fl
         assert took >= 0.05  # at least one retransmission timeout
     else:
         assert stats["segments_lost"] == 0
+
+
+@pytest.mark.parametrize(
+    ("flags", "why"),
+    [(["--upstream", "127.0.0.1:9", "--rate-mbit", "-1"], "'-1': must be > 0"),
+     (["--upstream", "127.0.0.1:9", "--loss-pct", "100"], "loss: 1.0 is not in [0, 1)"),
+     ([], "the following arguments are required: --upstream")],
+)  # fmt: skip
+def test_the_command_line_refuses_bad_flags_in_one_line(flags: list[str], why: str) -> None:
+    proc = subprocess.run([sys.executable, "-m", "swarm.bus.linkemu", *flags],
+                          capture_output=True, text=True, timeout=30)  # fmt: skip
+    assert proc.returncode == 2 and why in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr
