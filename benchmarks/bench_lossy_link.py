@@ -13,9 +13,17 @@ Measured: the share of ids delivered, the duplicates (an id handled twice), and 
 median and p99. Anchor, in the same run: the same over the same emulator without losses.
 Target (#18): 100 % delivered once, p99 <= 2 s.
 
+``--protos tls,quic`` runs the same over each protocol, with the mission's keys (``swarm
+keys init``: mutual TLS and signed payloads): ``tcp/`` and ``tls/`` through the TCP-mode
+emulator (which *models* TCP's retransmission timeouts), ``quic/`` through the datagram
+mode (:class:`swarm.bus.linkemu_udp.DatagramEmulator`: datagrams really lost, QUIC's own
+loss recovery at work; ``--reorder-pct`` holds a share back). ``--matrix 0,5,10,20
+--bursts 1,3`` runs every loss with every burst (0 % once) instead of the anchor and one.
+
 Usage::
 
     python benchmarks/bench_lossy_link.py [--n 600] [--loss-pct 10] [--json]
+    python benchmarks/bench_lossy_link.py --protos tls,quic --matrix 0,5,10,20 --bursts 1,3
 """
 
 from __future__ import annotations
@@ -25,7 +33,11 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
+import threading
 import time
+from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -34,30 +46,47 @@ import numpy as np
 from swarm.bus.config import BusConfig
 from swarm.bus.keys import agents_selector, drop_key
 from swarm.bus.linkemu import LinkEmulator
+from swarm.bus.linkemu_udp import DatagramEmulator
 from swarm.bus.node import BusNode, SequenceCounter
 from swarm.messages import DropEvent, Message
+from swarm.security import init_keys
 
 M = "bench"
 WAIT = 60.0
 
 
-def _free_port() -> int:
+def _free_port(proto: str = "tcp") -> int:
     import socket
 
-    with socket.socket() as s:
+    kind = socket.SOCK_DGRAM if proto == "quic" else socket.SOCK_STREAM
+    with socket.socket(socket.AF_INET, kind) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
 
 
-def _child(role: str, spec: dict[str, Any]) -> subprocess.Popen[str]:
+def _config(spec: dict[str, Any], node: str, *, listen: bool) -> BusConfig:
+    """``node``'s bus settings: its ``bus.json5`` of the mission's keys when there are."""
+    ep = [f"{spec['proto']}/{spec.get('host', '127.0.0.1')}:{spec['port']}"]
+    keys = spec.get("keys")
+    path = None if keys is None else Path(keys) / node / "bus.json5"
+    base = {"lease_ms": spec.get("lease_ms", 1000)}
+    return BusConfig.from_args(ep if listen else [], [] if listen else ep, path, base=base,
+                               environ={})  # fmt: skip
+
+
+def spawn(
+    role: str, spec: dict[str, Any], wrap: Callable[[list[str]], list[str]] | None = None
+) -> subprocess.Popen[str]:
+    """This script as the ``role`` child (``wrap`` turns its argv into, e.g., a netns exec)."""
+    argv = [sys.executable, str(Path(__file__).resolve()), "--child", role, json.dumps(spec)]
     return subprocess.Popen(
-        [sys.executable, str(Path(__file__).resolve()), "--child", role, json.dumps(spec)],
+        argv if wrap is None else wrap(argv),
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         start_new_session=True,
     )  # fmt: skip
 
 
-def _line(proc: subprocess.Popen[str]) -> dict[str, Any]:
+def read_line(proc: subprocess.Popen[str]) -> dict[str, Any]:
     assert proc.stdout is not None
     line = proc.stdout.readline()
     if not line:
@@ -77,18 +106,29 @@ def _ground(spec: dict[str, Any]) -> None:
         assert isinstance(msg, DropEvent)
         got.append((msg.drop_id, time.time() - msg.time))
 
-    cfg = BusConfig(listen=[f"tcp/127.0.0.1:{spec['port']}"])
+    cfg = _config(spec, "ground", listen=True)
     with BusNode(cfg, mission=M, node_id="ground", role="ground", announce=False) as node:
         node.subscribe(agents_selector(M, "drop"), on_drop, reliable=True)
         node.announce()
+        drops, stop = [0], threading.Event()
+
+        def watch() -> None:  # count the direct link's losses (a lease ran out)
+            was = False
+            while not stop.wait(0.02):
+                now = node.link_state("uav-1") == "direct"
+                drops[0] += was and not now
+                was = now
+
+        threading.Thread(target=watch, daemon=True).start()
         _say(ready=True)
         for line in sys.stdin:
             if line.strip() == "report":
-                _say(got=got)
+                _say(got=got, link_drops=drops[0])
+        stop.set()
 
 
 def _agent(spec: dict[str, Any]) -> None:
-    cfg = BusConfig(connect=[f"tcp/127.0.0.1:{spec['port']}"])
+    cfg = _config(spec, "uav-1", listen=False)
     with BusNode(cfg, mission=M, node_id="uav-1", role="agent") as node:
         if not node.links.wait_alive("ground", timeout=WAIT):
             raise SystemExit("the ground station never appeared")
@@ -107,50 +147,128 @@ def _agent(spec: dict[str, Any]) -> None:
         sys.stdin.read()  # stay up (the reliable cache) until the parent is done
 
 
-def run_once(args: argparse.Namespace, loss: float) -> dict[str, Any]:
-    port = _free_port()
-    ground = _child("ground", {"port": port})
-    procs = [ground]
-    try:
-        _line(ground)
-        with LinkEmulator(("127.0.0.1", port), rate_bps=args.rate_mbit * 1e6,
-                          delay_s=args.delay_ms / 1000, loss=loss, burst=args.burst,
-                          seed=args.seed) as link:  # fmt: skip
-            agent = _child("agent", {"port": link.port, "n": args.n,
-                                     "period_s": args.period_ms / 1000})  # fmt: skip
-            procs.append(agent)
-            _line(agent)
-            deadline = time.monotonic() + WAIT
-            while True:
-                assert ground.stdin is not None
-                ground.stdin.write("report\n")
-                ground.stdin.flush()
-                got = _line(ground)["got"]
-                if len({i for i, _ in got}) >= args.n or time.monotonic() > deadline:
-                    break
-                time.sleep(0.5)
-            stats = link.stats()
-    finally:
-        for p in reversed(procs):
-            if p.stdin:
-                p.stdin.close()
-            try:
-                p.wait(5)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, 9)
+def _link(args: argparse.Namespace, proto: str, port: int, loss: float, burst: float) -> Any:
+    """The emulated radio in front of ``port``: the datagram mode for quic/."""
+    kw = {"rate_bps": args.rate_mbit * 1e6, "delay_s": args.delay_ms / 1000, "loss": loss,
+          "burst": burst, "seed": args.seed}  # fmt: skip
+    if proto == "quic":
+        return DatagramEmulator(("127.0.0.1", port), reorder=args.reorder_pct / 100, **kw)
+    return LinkEmulator(("127.0.0.1", port), **kw)
+
+
+def _lost_sent(stats: dict[str, int]) -> tuple[int, int]:
+    """(lost, sent) transmissions: TCP segments, or datagrams both ways."""
+    if "segments_sent" in stats:
+        return stats["segments_lost"], stats["segments_sent"]
+    return stats["lost"], stats["received_up"] + stats["received_down"]
+
+
+def collect(ground: subprocess.Popen[str], n: int) -> dict[str, Any]:
+    """The ground's report once it has ``n`` ids, or :data:`WAIT` s after the agent's end."""
+    deadline = time.monotonic() + WAIT
+    while True:
+        assert ground.stdin is not None
+        ground.stdin.write("report\n")
+        ground.stdin.flush()
+        report = read_line(ground)
+        if len({i for i, _ in report["got"]}) >= n or time.monotonic() > deadline:
+            return report
+        time.sleep(0.5)
+
+
+def stop(procs: list[subprocess.Popen[str]]) -> None:
+    """Close the children's stdin (they exit), then kill the groups of those that did not."""
+    for p in reversed(procs):
+        if p.stdin:
+            p.stdin.close()
+        try:
+            p.wait(5)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, 9)
+            p.wait(5)
+
+
+def summary(
+    report: dict[str, Any], n: int, *, proto: str, loss: float, burst: float,
+    lost_sent: tuple[int, int], connections: int | None,
+) -> dict[str, Any]:  # fmt: skip
+    """One row of figures out of the ground's report."""
+    got = report["got"]
     ids = [i for i, _ in got]
     lat = np.asarray([s for _, s in got])
     return {
+        "proto": proto,
+        "burst": burst,
         "loss_pct": 100 * loss,
-        "sent": args.n,
+        "sent": n,
         "delivered": len(set(ids)),
         "duplicates": len(ids) - len(set(ids)),
+        "once": sum(1 for c in Counter(ids).values() if c == 1),
         "latency_p50_s": float(np.median(lat)) if lat.size else None,
         "latency_p99_s": float(np.percentile(lat, 99)) if lat.size else None,
         "latency_max_s": float(lat.max()) if lat.size else None,
-        "segments_sent": stats["segments_sent"],
-        "segments_lost": stats["segments_lost"],
+        "segments_sent": lost_sent[1],
+        "segments_lost": lost_sent[0],
+        "link_drops": report["link_drops"],
+        "connections": connections,
     }
+
+
+def run_once(
+    args: argparse.Namespace, loss: float, proto: str = "tcp", burst: float = 1.0,
+    keys: str | None = None,
+) -> dict[str, Any]:  # fmt: skip
+    port = _free_port(proto)
+    ground = spawn(
+        "ground", {"port": port, "proto": proto, "keys": keys, "lease_ms": args.lease_ms}
+    )
+    procs = [ground]
+    try:
+        read_line(ground)
+        with _link(args, proto, port, loss, burst) as link:
+            agent = spawn("agent", {"port": link.port, "proto": proto, "keys": keys, "n": args.n,
+                                    "period_s": args.period_ms / 1000,
+                                    "lease_ms": args.lease_ms})  # fmt: skip
+            procs.append(agent)
+            read_line(agent)
+            report = collect(ground, args.n)
+            stats = link.stats()
+    finally:
+        stop(procs)
+    conns = stats["accepted"] if "accepted" in stats else stats["flows"]
+    return summary(report, args.n, proto=proto, loss=loss, burst=burst,
+                   lost_sent=_lost_sent(stats), connections=conns)  # fmt: skip
+
+
+def _cases(args: argparse.Namespace) -> list[tuple[str, float, float]]:
+    """(protocol, loss share, burst) of each run, in order."""
+    protos = [x.strip() for x in args.protos.split(",") if x.strip()]
+    if args.matrix is None:
+        losses, bursts = [0.0, args.loss_pct], [args.burst]
+    else:
+        losses = [float(x) for x in args.matrix.split(",")]
+        bursts = [float(x) for x in (args.bursts or str(args.burst)).split(",")]
+    return [(proto, loss / 100, b) for proto in protos for loss in losses
+            for b in (bursts if loss else [1.0])]  # fmt: skip
+
+
+def print_table(rows: list[dict[str, Any]], lost: str = "lost/sent") -> None:
+    """The rows as the docs show them; "target": 100 % once and p99 <= 2 s."""
+    print(
+        f"proto  loss %  burst  once       dup  p50 s   p99 s   max s   drops conns  {lost}  target"
+    )
+    for r in rows:
+        met = r["once"] == r["sent"] and (r["latency_p99_s"] or 99.0) <= 2.0
+        print(
+            f"{r['proto']:5s}  {r['loss_pct']:6.1f}  {r['burst']:5g}  {r['once']:4d}/{r['sent']:<4d}"
+            f"  {r['duplicates']:3d}  {_fmt(r['latency_p50_s'])}   {_fmt(r['latency_p99_s'])}"
+            f"   {_fmt(r['latency_max_s'])}   {r['link_drops']:5d} {'-' if r['connections'] is None else r['connections']:>5}"
+            f"  {r['segments_lost']}/{r['segments_sent']}  {'met' if met else 'missed'}"
+        )
+
+
+def _fmt(x: float | None) -> str:
+    return "  -  " if x is None else f"{x:.3f}"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -161,6 +279,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--delay-ms", type=float, default=20.0)
     p.add_argument("--loss-pct", type=float, default=10.0)
     p.add_argument("--burst", type=float, default=1.0)
+    p.add_argument("--protos", default="tcp", help="comma-separated: tcp, tls, quic")
+    p.add_argument("--matrix", help="loss percentages to run, e.g. 0,5,10,20")
+    p.add_argument("--bursts", help="with --matrix: bursts to run each loss with, e.g. 1,3")
+    p.add_argument("--reorder-pct", type=float, default=0.0, help="quic/: datagrams held back")
+    p.add_argument("--lease-ms", type=int, default=1000, help="the bus's lease (BusConfig)")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--json", action="store_true")
     p.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
@@ -168,8 +291,20 @@ def main(argv: list[str] | None = None) -> int:
     if args.child:
         {"ground": _ground, "agent": _agent}[args.child[0]](json.loads(args.child[1]))
         return 0
+    cases = _cases(args)
+    if bad := sorted({c[0] for c in cases} - {"tcp", "tls", "quic"}):
+        p.error(f"--protos: {', '.join(bad)} not one of tcp, tls, quic")
     load0 = os.getloadavg()
-    rows = [run_once(args, 0.0), run_once(args, args.loss_pct / 100)]
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        keys = None
+        if any(c[0] != "tcp" for c in cases):
+            keys = str(Path(tmp) / "keys")
+            init_keys(keys, M, {"ground": "ground", "uav-1": "agent"})
+        for proto, loss, burst in cases:
+            row = run_once(args, loss, proto, burst, keys=None if proto == "tcp" else keys)
+            rows.append(row)
+            print(json.dumps(row), file=sys.stderr, flush=True)
     out = {"rows": rows, "load": [load0, os.getloadavg()], "target": "100 % once, p99 <= 2 s"}
     if args.json:
         print(json.dumps(out, indent=2))
@@ -178,18 +313,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{args.n} reliable DropEvents every {args.period_ms:g} ms over {args.rate_mbit:g} "
         f"Mbit/s + {args.delay_ms:g} ms; load {load0[0]:.2f} -> {os.getloadavg()[0]:.2f}"
     )
-    print("loss %  delivered  duplicates  p50 s   p99 s   max s   segments lost/sent")
-    for r in rows:
-        print(
-            f"{r['loss_pct']:6.1f}  {r['delivered']:4d}/{r['sent']:<4d}  {r['duplicates']:10d}"
-            f"  {r['latency_p50_s']:.3f}   {r['latency_p99_s']:.3f}   {r['latency_max_s']:.3f}"
-            f"   {r['segments_lost']}/{r['segments_sent']}"
-        )
-    base, lossy = rows
-    print(
-        f"p99 lossy / clean: {lossy['latency_p99_s'] / base['latency_p99_s']:.2f}x; "
-        f"target met: {lossy['delivered'] == lossy['sent'] and lossy['duplicates'] == 0 and lossy['latency_p99_s'] <= 2.0}"
-    )
+    print_table(rows)
     return 0
 
 
