@@ -3,7 +3,8 @@
 The cross-check of ``bench_lossy_link.py`` without its emulators: the ground and the agent
 run in two network namespaces joined by a veth (``tests/integration/netns.py``), and an
 nftables rule on the agent's end drops a share of the packets at random, both ways
-(``numgen random mod 100 < PCT drop``: independent losses, no bursts). The kernel's own
+(``numgen random mod 100 < PCT drop``: independent losses; ``--bursts 3``: three packets
+in a row out of every ``300 / PCT``, ``numgen inc``). The kernel's own
 TCP (RTO, tail-loss probes, RACK) and QUIC's loss recovery (in Zenoh's quinn) repair the
 losses; nothing is modelled. This kernel has no netem, so there is no delay and no rate
 limit: the round trip is the veth's (about 0.1 ms), not a radio's 40 ms, which favours
@@ -15,7 +16,7 @@ Needs root, ``ip`` and ``nft``; says why in one line and exits 2 otherwise.
 
 Usage (from the repository root)::
 
-    python benchmarks/bench_lossy_netns.py [--n 600] [--matrix 0,10,20] [--protos tls,quic]
+    python benchmarks/bench_lossy_netns.py [--n 600] [--matrix 0,10,20] [--bursts 1,3]
 """
 
 from __future__ import annotations
@@ -42,13 +43,20 @@ TABLE = "floodswarm_loss"
 PORT = 7447
 
 
-def _drop_rule(net: Netns, pct: float) -> None:
-    """Drop ``pct`` % of the packets in and out of the agent's interface (counted)."""
+def _drop_rule(net: Netns, pct: float, burst: int) -> None:
+    """Drop ``pct`` % of the packets in and out of the agent's interface (counted): at
+    random, or with ``burst`` > 1 ``burst`` packets in a row out of every ``100 burst / pct``
+    (nftables has no Gilbert chain: periodic bursts of exactly that length)."""
     ifname = net.iface("a", "g")
+    if burst == 1:
+        draw = f"numgen random mod 100 < {int(pct)}"
+    else:
+        period = round(100 * burst / pct)
+        draw = f"numgen inc mod {period} < {burst}"
     chains = "".join(
         f"  chain {hook} {{ type filter hook {hook} priority -300; policy accept;"
         f' {"iif" if hook == "input" else "oif"}name "{ifname}" counter'
-        f" numgen random mod 100 < {int(pct)} counter drop; }}\n"
+        f" {draw} counter drop; }}\n"
         for hook in ("input", "output")
     )
     net.exec("a", ["nft", "-f", "-"], input_text=f"table inet {TABLE} {{\n{chains}}}\n")
@@ -67,9 +75,9 @@ def _counters(net: Netns) -> tuple[int, int]:
 
 
 def run_once(
-    net: Netns, args: argparse.Namespace, pct: float, proto: str, keys: str
+    net: Netns, args: argparse.Namespace, pct: float, burst: int, proto: str, keys: str
 ) -> dict[str, Any]:
-    _drop_rule(net, pct)
+    _drop_rule(net, pct, burst if pct else 1)
     spec = {"port": PORT, "proto": proto, "keys": keys, "host": net.address("g", "a"),
             "lease_ms": args.lease_ms}  # fmt: skip
     procs = []
@@ -87,7 +95,7 @@ def run_once(
     finally:
         lossy.stop(procs)
         dropped, seen = _counters(net)
-    return lossy.summary(got, args.n, proto=proto, loss=pct / 100, burst=1.0,
+    return lossy.summary(got, args.n, proto=proto, loss=pct / 100, burst=float(burst),
                          lost_sent=(dropped, seen), connections=None)  # fmt: skip
 
 
@@ -96,6 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--n", type=int, default=600, help="drop events published")
     p.add_argument("--period-ms", type=float, default=50.0, help="one event every ... ms")
     p.add_argument("--matrix", default="0,10,20", help="loss percentages (integers)")
+    p.add_argument("--bursts", default="1", help="burst lengths, e.g. 1,3 (>1: periodic)")
     p.add_argument("--protos", default="tls,quic", help="comma-separated: tls, quic")
     p.add_argument("--lease-ms", type=int, default=1000, help="the bus's lease (BusConfig)")
     p.add_argument("--json", action="store_true")
@@ -116,8 +125,9 @@ def main(argv: list[str] | None = None) -> int:
         net.add_host("a")
         net.link("g", "a", SUBNET)
         for pct in (float(x) for x in args.matrix.split(",")):
-            for proto in protos:
-                rows.append(run_once(net, args, pct, proto, keys))
+            for burst in [int(b) for b in args.bursts.split(",")] if pct else [1]:
+                for proto in protos:
+                    rows.append(run_once(net, args, pct, burst, proto, keys))
                 print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
     if args.json:
         print(json.dumps({"rows": rows, "load": [load0, os.getloadavg()]}, indent=2))
