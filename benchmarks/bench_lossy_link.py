@@ -14,11 +14,12 @@ median and p99. Anchor, in the same run: the same over the same emulator without
 Target (#18): 100 % delivered once, p99 <= 2 s.
 
 ``--protos tls,quic`` runs the same over each protocol, with the mission's keys (``swarm
-keys init``: mutual TLS and signed payloads): ``tcp/`` and ``tls/`` through the TCP-mode
-emulator (which *models* TCP's retransmission timeouts), ``quic/`` through the datagram
-mode (:class:`swarm.bus.linkemu_udp.DatagramEmulator`: datagrams really lost, QUIC's own
-loss recovery at work; ``--reorder-pct`` holds a share back). ``--matrix 0,5,10,20
---bursts 1,3`` runs every loss with every burst (0 % once) instead of the anchor and one.
+keys init``: mutual TLS and signed payloads; ``tcp`` and ``udp`` run without): ``tcp/`` and
+``tls/`` through the TCP-mode emulator (which *models* TCP's retransmission timeouts),
+``quic/`` and ``udp/`` through the datagram mode
+(:class:`swarm.bus.linkemu_udp.DatagramEmulator`: datagrams really lost, QUIC's own loss
+recovery at work; ``--reorder-pct`` holds a share back). ``--matrix 0,5,10,20 --bursts
+1,3`` runs every loss with every burst (0 % once) instead of the anchor and one.
 
 Usage::
 
@@ -52,13 +53,15 @@ from swarm.messages import DropEvent, Message
 from swarm.security import init_keys
 
 M = "bench"
+#: Protocols over UDP (the datagram emulator); udp/ and tcp/ run without the keys.
+DATAGRAM = ("udp", "quic")
 WAIT = 60.0
 
 
 def _free_port(proto: str = "tcp") -> int:
     import socket
 
-    kind = socket.SOCK_DGRAM if proto == "quic" else socket.SOCK_STREAM
+    kind = socket.SOCK_DGRAM if proto in DATAGRAM else socket.SOCK_STREAM
     with socket.socket(socket.AF_INET, kind) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
@@ -151,7 +154,7 @@ def _link(args: argparse.Namespace, proto: str, port: int, loss: float, burst: f
     """The emulated radio in front of ``port``: the datagram mode for quic/."""
     kw = {"rate_bps": args.rate_mbit * 1e6, "delay_s": args.delay_ms / 1000, "loss": loss,
           "burst": burst, "seed": args.seed}  # fmt: skip
-    if proto == "quic":
+    if proto in DATAGRAM:
         return DatagramEmulator(("127.0.0.1", port), reorder=args.reorder_pct / 100, **kw)
     return LinkEmulator(("127.0.0.1", port), **kw)
 
@@ -279,7 +282,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--delay-ms", type=float, default=20.0)
     p.add_argument("--loss-pct", type=float, default=10.0)
     p.add_argument("--burst", type=float, default=1.0)
-    p.add_argument("--protos", default="tcp", help="comma-separated: tcp, tls, quic")
+    p.add_argument("--protos", default="tcp", help="comma-separated: tcp, udp, tls, quic")
     p.add_argument("--matrix", help="loss percentages to run, e.g. 0,5,10,20")
     p.add_argument("--bursts", help="with --matrix: bursts to run each loss with, e.g. 1,3")
     p.add_argument("--reorder-pct", type=float, default=0.0, help="quic/: datagrams held back")
@@ -292,17 +295,19 @@ def main(argv: list[str] | None = None) -> int:
         {"ground": _ground, "agent": _agent}[args.child[0]](json.loads(args.child[1]))
         return 0
     cases = _cases(args)
-    if bad := sorted({c[0] for c in cases} - {"tcp", "tls", "quic"}):
-        p.error(f"--protos: {', '.join(bad)} not one of tcp, tls, quic")
+    if bad := sorted({c[0] for c in cases} - {"tcp", "udp", "tls", "quic"}):
+        p.error(f"--protos: {', '.join(bad)} not one of tcp, udp, tls, quic")
     load0 = os.getloadavg()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         keys = None
-        if any(c[0] != "tcp" for c in cases):
+        if any(c[0] in ("tls", "quic") for c in cases):
             keys = str(Path(tmp) / "keys")
             init_keys(keys, M, {"ground": "ground", "uav-1": "agent"})
         for proto, loss, burst in cases:
-            row = run_once(args, loss, proto, burst, keys=None if proto == "tcp" else keys)
+            row = run_once(
+                args, loss, proto, burst, keys=keys if proto in ("tls", "quic") else None
+            )
             rows.append(row)
             print(json.dumps(row), file=sys.stderr, flush=True)
     out = {"rows": rows, "load": [load0, os.getloadavg()], "target": "100 % once, p99 <= 2 s"}
