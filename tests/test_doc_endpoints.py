@@ -1,6 +1,6 @@
 """Every connection string in the docs is one the project accepts.
 
-Zenoh endpoints (``tcp/127.0.0.1:7447``, ``tls/...``, ``udp/...``) are found in
+Zenoh endpoints (``tcp/127.0.0.1:7447``, ``tls/...``, ``udp/...``, ``quic/...``) are found in
 README.md, docs/*.md, docs/agent.toml and docs/deploy/, and checked by the bus's own
 check (:func:`swarm.bus.config.parse_endpoint`) and by Zenoh's
 (``zenoh.Config.insert_json5``). Autopilot URLs (``udpin:HOST:PORT``, ``tcp:...``, a
@@ -36,7 +36,7 @@ DOCS = [
     *sorted((ROOT / "docs" / "deploy").iterdir()),
 ]
 _END = r"[^\s`'\"(),;<>]"
-ZENOH_RE = re.compile(rf"(?<![\w/.-])(?:tcp|udp|tls)/{_END}+")
+ZENOH_RE = re.compile(rf"(?<![\w/.-])(?:tcp|udp|tls|quic)/{_END}+")
 VEHICLE_RE = re.compile(
     rf"(?<![\w/.-])(?:udp|udpin|udpout|udpbcast|tcp|tcpin|serial):{_END}+"
     rf"|(?<![\w.-])/dev/tty{_END}+(?:,\d+)?"  # a serial device, and its baud after a comma
@@ -119,13 +119,14 @@ def _host_port(endpoint: str) -> tuple[str, str]:
 
 
 def test_the_loopback_zenoh_endpoints_open() -> None:
-    """Listen on the host of every loopback tcp/ and udp/ endpoint (port 0). tls/ needs a
-    mission's certificates: tests/integration/test_security.py opens those."""
+    """Listen on the host of every loopback tcp/ and udp/ endpoint (port 0). tls/ and quic/
+    need a mission's certificates: tests/integration/test_security.py and test_bus_quic.py
+    open those."""
     hosts = sorted(
         {
             f"{f.filled.split('/')[0]}/{_host_port(f.filled)[0]}:0"
             for f in ZENOH
-            if not f.filled.startswith("tls/") and _host_port(f.filled)[0] in LOOPBACK
+            if not f.filled.startswith(("tls/", "quic/")) and _host_port(f.filled)[0] in LOOPBACK
         }
     )
     assert hosts, "no loopback endpoint in the docs"
