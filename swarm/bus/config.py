@@ -94,6 +94,11 @@ _OWNED = frozenset(
         "transport/shared_memory/enabled",
     }
 )
+#: The discovery settings (:attr:`BusConfig.autoconnect`) own these too.
+_OWNED_DISCOVERY = frozenset(
+    {"scouting/gossip/enabled", "scouting/gossip/autoconnect",
+     "scouting/gossip/autoconnect_strategy"}
+)  # fmt: skip
 
 
 #: Environment variables of the bus settings, for what differs per machine: the
@@ -240,6 +245,11 @@ class BusConfig:
     signing : mapping or None
         Signed payloads (:mod:`swarm.security.signing`): ``{"key": sign.key,
         "roster": roster.json}``, optionally ``"window_s"`` (default 120).
+    autoconnect : bool
+        Discovery (docs/bus.md, "Discovery"): open a link to every router whose
+        listen locators the links gossip (Zenoh's gossip scouting, router
+        autoconnect, strategy ``always``). An agent then needs only the ground's
+        endpoint to join the mesh. Off: links are only those configured.
     """
 
     listen: Sequence[str] = ()
@@ -252,6 +262,8 @@ class BusConfig:
     extra: Mapping[str, Any] = field(default_factory=dict, hash=False)
     tls: Mapping[str, str] | None = field(default=None, hash=False)
     signing: Mapping[str, Any] | None = field(default=None, hash=False)
+    # --- discovery (docs/bus.md, "Discovery"), apart from the links' settings above
+    autoconnect: bool = False
 
     def __post_init__(self) -> None:
         for name in ("listen", "connect"):
@@ -286,7 +298,7 @@ class BusConfig:
                 "messages per lease",
                 setting="lease_ms",
             )
-        for name in ("multicast_scouting", "shared_memory"):
+        for name in ("multicast_scouting", "shared_memory", "autoconnect"):
             if not isinstance(getattr(self, name), bool):
                 raise BusConfigError(
                     f"{name}: expected true or false, got {getattr(self, name)!r}", setting=name
@@ -301,7 +313,7 @@ class BusConfig:
                 raise BusConfigError(
                     f"extra: {path!r} is not a Zenoh config path like 'a/b/c'", setting="extra"
                 )
-            if path in _OWNED:
+            if path in _OWNED or path in _OWNED_DISCOVERY:
                 raise BusConfigError(
                     f"extra: {path!r} is set by BusConfig itself; use its field", setting="extra"
                 )
@@ -507,6 +519,7 @@ class BusConfig:
             ]
         if access_control is not None:
             items.append(("access_control", dict(access_control)))
+        items += _discovery(self.autoconnect)
         # zenoh.open of a router otherwise waits 500 ms for scouting; readiness is
         # signalled by liveliness tokens instead (``extra`` may set it back).
         items.append(("scouting/delay", 0))
@@ -517,6 +530,18 @@ class BusConfig:
             except zenoh.ZError as e:
                 raise BusConfigError(f"zenoh setting {path!r} = {value!r}: {_reason(e)}") from None
         return conf
+
+
+def _discovery(autoconnect: bool) -> list[tuple[str, Any]]:
+    """Zenoh's gossip settings of :attr:`BusConfig.autoconnect` (none when off: Zenoh's
+    defaults gossip, and a router connects to nothing it hears of)."""
+    if not autoconnect:
+        return []
+    return [
+        ("scouting/gossip/enabled", True),
+        ("scouting/gossip/autoconnect", {"router": ["router"], "peer": ["router", "peer"]}),
+        ("scouting/gossip/autoconnect_strategy", {"router": {"to_router": "always"}}),
+    ]
 
 
 def _files(section: Mapping[str, Any], name: str, needed: tuple[str, ...]) -> Mapping[str, str]:
