@@ -272,6 +272,12 @@ def add_arguments(p: Any) -> None:
     p.add_argument("--out", required=True, help="folder to create (must not hold keys)")
     p.add_argument("--ground", default="ground", help="node id of the ground station")
     p.add_argument("--agents", default="uav1,uav2,uav3", help="agent ids, comma-separated")
+    p.add_argument(
+        "--slots", type=int, default=None, metavar="N",
+        help="make N agent identities (SLOT-PREFIX1..N, instead of --agents) that agents claim "
+        "at start (swarm agent --claim; docs/compose.md)",
+    )  # fmt: skip
+    p.add_argument("--slot-prefix", default="uav", help="id prefix of the --slots identities")
     p.add_argument("--world", default="world", help="node id of the simulated world ('' for none)")
     p.add_argument("--host", action="append", default=[],
                    help="extra DNS name or IP address in every certificate")  # fmt: skip
@@ -295,8 +301,13 @@ def _same_roster(path: Path, mission: str, nodes: Mapping[str, str]) -> bool:
 
 def run(args: Any) -> dict[str, Any]:
     """``swarm keys init``: write the keys, return (and print) what was written."""
+    from swarm.security.slots import SLOTS_FILE, slot_ids, write_slots
+
     nodes = {args.ground: "ground"}
-    for a in (x.strip() for x in args.agents.split(",")):
+    agents = (
+        args.agents.split(",") if args.slots is None else slot_ids(args.slots, args.slot_prefix)
+    )
+    for a in (x.strip() for x in agents):
         if a:
             if a in nodes:
                 raise KeysError(f"node {a!r} is given twice")
@@ -313,6 +324,8 @@ def run(args: Any) -> dict[str, Any]:
         keys = MissionKeys(Path(args.out), args.mission, nodes)
     else:
         keys = init_keys(args.out, args.mission, nodes, days=args.days, hosts=args.host)
+    if args.slots is not None and not (kept and (keys.root / SLOTS_FILE).exists()):
+        write_slots(keys.root, args.mission, [n for n, r in nodes.items() if r == "agent"])
     out = {
         "mission": args.mission,
         "root": str(keys.root),
@@ -320,6 +333,7 @@ def run(args: Any) -> dict[str, Any]:
         "ca": str(keys.root / "ca.pem"),
         "roster": str(keys.root / "roster.json"),
         "nodes": {n: {"role": r, "bus_config": str(keys.bus_config(n))} for n, r in nodes.items()},
+        "slots": args.slots,
     }
     if not args.json:
         said = "kept (there already)" if kept else "written"
@@ -327,5 +341,8 @@ def run(args: Any) -> dict[str, Any]:
               f"{keys.root}")  # fmt: skip
         for n, r in nodes.items():
             print(f"  {n:<12} {r:<7} --bus-config {keys.bus_config(n)}")
+        if args.slots is not None:
+            print(f"  {args.slots} identity slots in {keys.root / SLOTS_FILE}: each "
+                  f"`swarm agent --claim {keys.root}` takes a free one")  # fmt: skip
         print(f"  keep {keys.root / 'ca.key'} off the aircraft")
     return out
