@@ -53,8 +53,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mission", default=None, help="mission id (default: demo)")
     add_bus_arguments(p, listen_example="tcp/0.0.0.0:7448")
     p.add_argument(
-        "--data-dir", default=None, help="outbox and database folder (default: agent-ID)"
-    )
+        "--data-dir", default=None,
+        help="outbox and database folder, {id} filled in (default: agent-ID)",
+    )  # fmt: skip
+    _identity_arguments(p)
     p.add_argument("--start-cell", default=None, help="row,col on the database grid")
     p.add_argument(
         "--start",
@@ -99,6 +101,32 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--timeout", type=float, default=0.0, help="give up after this many s (0: never)"
     )
     p.add_argument("--json", action="store_true", help="print one JSON summary on exit")
+
+
+def _identity_arguments(p: argparse.ArgumentParser) -> None:
+    """The flags of an agent that takes its identity at start (:mod:`agents.identity`)."""
+    p.add_argument(
+        "--claim", default=None, metavar="KEYS",
+        help="claim a free identity of this key folder (swarm keys init --slots N): the id "
+        "(or --id's), its KEYS/<id>/bus.json5 unless --bus-config is given (docs/compose.md)",
+    )  # fmt: skip
+    p.add_argument("--claims-dir", default=None,
+                   help="writable folder of the claims (default KEYS/claims)")  # fmt: skip
+    p.add_argument("--holder", default=None,
+                   help="who claims, the same across restarts (default: the host name)")  # fmt: skip
+    p.add_argument(
+        "--start-cells", default=None, metavar="'R,C R,C ...'",
+        help="with --claim: the start cell of each slot, in order (repeated when shorter)",
+    )  # fmt: skip
+    p.add_argument(
+        "--mesh-listen", default=None, metavar="PROTO/NAME:PORT",
+        help="also listen on this host's own address among NAME's (a DNS name of every "
+        "UAV's mesh address), e.g. tls/uav-mesh:7448",
+    )  # fmt: skip
+    p.add_argument(
+        "--autoconnect", action="store_true", default=None,
+        help="link to every router the bus gossips about (bus autoconnect; docs/bus.md)",
+    )  # fmt: skip
 
 
 def settings(args: argparse.Namespace, environ: Mapping[str, str] | None = None) -> AgentFile:
@@ -166,8 +194,10 @@ def settings(args: argparse.Namespace, environ: Mapping[str, str] | None = None)
     cfg = parse_agent_settings(data, source=where, origins=origins)
     if cfg.id is None:
         raise AgentConfigError(
-            f"{where}: id: required (set it in the file, $FLOODSWARM_AGENT_ID or --id)"
+            f"{where}: id: required (set it in the file, $FLOODSWARM_AGENT_ID, --id or --claim)"
         )
+    if "{id}" in cfg.data_dir:
+        cfg = cfg.model_copy(update={"data_dir": cfg.data_dir.replace("{id}", cfg.id)})
     if (cfg.start_cell is None) == (cfg.start is None):
         raise AgentConfigError(
             f'{where}: start: give one of start = [lon, lat] (or "autopilot") and '
@@ -183,14 +213,23 @@ def bus_config(
     args: argparse.Namespace, cfg: AgentFile, environ: Mapping[str, str] | None = None
 ) -> BusConfig:
     """The bus settings, key by key: the file's ``[bus]`` table, the ``--bus-config`` file
-    (or ``$FLOODSWARM_BUS_CONFIG``), the environment, then ``--listen`` / ``--connect``."""
+    (or ``$FLOODSWARM_BUS_CONFIG``), the environment, then ``--listen`` (and
+    ``--mesh-listen``'s address), ``--connect`` and ``--autoconnect``."""
+    import dataclasses
+
+    from agents.identity import mesh_endpoint
     from swarm.bus.config import BusConfig
 
+    listen = args.listen
+    if getattr(args, "mesh_listen", None):
+        listen = [*(args.listen or []), mesh_endpoint(args.mesh_listen)]
     where = f"[bus] of agent config {args.config!r}" if args.config else "[bus]"
-    return BusConfig.from_args(
-        args.listen, args.connect, args.bus_config, base=cfg.bus, base_source=where,
-        environ=environ,
+    bus = BusConfig.from_args(
+        listen, args.connect, args.bus_config, base=cfg.bus, base_source=where, environ=environ,
     )  # fmt: skip
+    if getattr(args, "autoconnect", None):
+        bus = dataclasses.replace(bus, autoconnect=True)
+    return bus
 
 
 def make_vehicle_factory(cfg: AgentFile) -> Callable[[Any], Any] | None:
@@ -287,9 +326,11 @@ def _log_to(cfg: AgentFile) -> None:
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """Fly the mission (or, with ``--check``, check it can be flown); return the summary."""
     from agents.agent import Agent, AgentConfig
+    from agents.identity import apply_claim
     from agents.sensors import WorldSensor
     from swarm.bus.node import BusNode
 
+    apply_claim(args)  # --claim: the id, its keys, its start (a one-line error if none)
     if args.check:
         return check(args)
     cfg_file = settings(args)
