@@ -223,6 +223,7 @@ def bus_config(
     listen = args.listen
     if getattr(args, "mesh_listen", None):
         listen = [*(args.listen or []), mesh_endpoint(args.mesh_listen)]
+        log.info("agent %s: listening on the mesh at %s", cfg.id, listen[-1])
     where = f"[bus] of agent config {args.config!r}" if args.config else "[bus]"
     bus = BusConfig.from_args(
         listen, args.connect, args.bus_config, base=cfg.bus, base_source=where, environ=environ,

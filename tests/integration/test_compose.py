@@ -1,11 +1,14 @@
 """compose.yaml end to end: the image built without a registry, a mission in containers, a relay.
 
 The image comes from ``docker/build-local.sh``: a Debian base from Debian's packages and the
-project from a wheelhouse. The composition (ground, world, three UAVs) then flies 10 steps.
-uav3's ground link is cut with ``docker network disconnect`` for a few steps. The test
-checks that the ground stores every measurement exactly once, and that uav3 sent events
-through a peer meanwhile. It supports Compose v2 (``docker compose``) and Debian's v1
-(``docker-compose``). It is skipped, with the reason, where no Docker engine runs.
+project from a wheelhouse. The composition (ground, world, and the one ``uav`` service
+scaled to six containers) then flies a few steps. Each UAV container claims an identity
+slot of the keys volume, and finds the others by the ground's gossip. One UAV's ground link
+is cut with ``docker network disconnect`` for a few steps. The test checks that the six
+took six distinct identities and flew, that the ground stores every measurement exactly
+once, and that the cut UAV sent events through a peer meanwhile. It supports Compose v2
+(``docker compose``) and Debian's v1 (``docker-compose``). It is skipped, with the reason,
+where no Docker engine runs.
 
 The two composition tests are marked ``docker``: they run only with
 ``FLOODSWARM_DOCKER_TESTS=1`` (``.ci/run`` sets it; tests/conftest.py skips them otherwise).
@@ -42,9 +45,11 @@ docker = pytest.mark.docker
 
 ROOT = Path(__file__).resolve().parents[2]
 IMAGE = os.environ.get("FLOODSWARM_IMAGE", "floodswarm:test")
-STEPS = 10
+STEPS = 8
 SPEEDUP = 30.0  # a 90 s step takes 3 s
-AGENTS = ("uav1", "uav2", "uav3")
+UAVS = 6  # docker compose up --scale uav=6
+AGENTS = tuple(f"uav{i}" for i in range(1, UAVS + 1))
+CUT = "uav3"  # the identity whose container's ground link is cut
 
 
 def _run(cmd: list[str], timeout: float = 120, **kw: Any) -> subprocess.CompletedProcess[str]:
@@ -160,18 +165,31 @@ class Composition:
 
     def container(self, service: str) -> str:
         cid = self.compose("ps", "-q", service).stdout.strip()
-        assert cid, f"no container for {service}"
+        assert cid and "\n" not in cid, f"not one container for {service}: {cid!r}"
         return cid
 
-    def logs(self, service: str) -> str:
-        out = _run(["docker", "logs", self.container(service)])
+    def containers(self, service: str) -> list[str]:
+        return self.compose("ps", "-q", service).stdout.split()
+
+    def identities(self) -> dict[str, str]:
+        """Agent id -> the ``uav`` container that claimed it (its ``ready`` line)."""
+        got: dict[str, str] = {}
+        for cid in self.containers("uav"):
+            m = re.search(r"^agent (\S+): ready$", self.logs(cid), re.M)
+            if m:
+                assert m.group(1) not in got, f"{m.group(1)} claimed twice"
+                got[m.group(1)] = cid
+        return got
+
+    def logs(self, service_or_container: str) -> str:
+        cid = service_or_container
+        if service_or_container in ("keys", "ground", "world"):
+            cid = self.container(service_or_container)
+        out = _run(["docker", "logs", cid])
         return out.stdout + out.stderr
 
-    def state(self, service: str) -> tuple[str, int]:
-        out = _run(
-            ["docker", "inspect", "-f", "{{.State.Status}} {{.State.ExitCode}}",
-             self.container(service)]
-        )  # fmt: skip
+    def state(self, cid: str) -> tuple[str, int]:
+        out = _run(["docker", "inspect", "-f", "{{.State.Status}} {{.State.ExitCode}}", cid])
         status, code = out.stdout.split()
         return status, int(code)
 
@@ -204,7 +222,8 @@ def _wait(pred: Any, timeout: float, what: str, comp: Composition) -> None:
         if pred():
             return
         time.sleep(1.0)
-    tails = "\n".join(f"--- {s}\n{comp.logs(s)[-1500:]}" for s in ("ground", "world", *AGENTS))
+    names = ("ground", "world", *comp.containers("uav"))
+    tails = "\n".join(f"--- {s}\n{comp.logs(s)[-1500:]}" for s in names)
     raise AssertionError(f"{what}: not within {timeout:.0f} s\n{tails}")
 
 
@@ -250,14 +269,19 @@ def _composition() -> Iterator[dict[str, Any]]:
     port, dash_port = free_ports(2)
     env = {
         **os.environ, "FLOODSWARM_IMAGE": IMAGE, "STEPS": str(STEPS), "SPEEDUP": str(SPEEDUP),
-        "START_IN": "45", "GROUND_PORT": str(port), "SEED": "1", "DASHBOARD_PORT": str(dash_port),
+        "START_IN": "60", "GROUND_PORT": str(port), "SEED": "1", "DASHBOARD_PORT": str(dash_port),
     }  # fmt: skip
     comp = Composition(f"fswtest{os.getpid()}", env)
     try:  # from here on, whatever happens, the composition is taken down
-        up = comp.compose("up", "-d", "--no-build", timeout=600)
+        up = comp.compose("up", "-d", "--no-build", "--scale", f"uav={UAVS}", timeout=600)
         assert up.returncode == 0, up.stderr
-        # the mission starts: uav3 drops its first drifter
-        _wait(lambda: "dropped uav3-s0" in comp.logs("uav3"), 300, "uav3's first drop", comp)
+        # each container claims an identity slot of the keys volume: six distinct ones
+        _wait(lambda: len(comp.identities()) == UAVS, 300, f"{UAVS} identities claimed", comp)
+        ids = comp.identities()
+        assert sorted(ids) == sorted(AGENTS) and len(set(ids.values())) == UAVS, ids
+        cut_at = ids[CUT]
+        # the mission starts: the UAV to be cut drops its first drifter
+        _wait(lambda: f"dropped {CUT}-s0" in comp.logs(cut_at), 300, f"{CUT}'s first drop", comp)
         # the ground's dashboard is published on the host, read-only (no token set)
         import urllib.request
 
@@ -266,23 +290,24 @@ def _composition() -> Iterator[dict[str, Any]]:
         assert snap["controls"] is False
         assert {a["id"] for a in snap["live"]["agents"]} == set(AGENTS)
         ground_link = comp.network("ground-link")
-        cut = _run(["docker", "network", "disconnect", ground_link, comp.container("uav3")])
+        cut = _run(["docker", "network", "disconnect", ground_link, cut_at])
         assert cut.returncode == 0, cut.stderr
         t_cut = time.monotonic()
-        # three steps later uav3 has dropped and measured with no ground link of its own
-        _wait(lambda: "dropped uav3-s4" in comp.logs("uav3"), 120, "uav3 flying on", comp)
-        back = _run(["docker", "network", "connect", ground_link, comp.container("uav3")])
+        # three steps later it has dropped and measured with no ground link of its own
+        _wait(lambda: f"dropped {CUT}-s3" in comp.logs(cut_at), 120, f"{CUT} flying on", comp)
+        back = _run(["docker", "network", "connect", ground_link, cut_at])
         assert back.returncode == 0, back.stderr
         cut_s = time.monotonic() - t_cut
-        _wait(lambda: all(comp.state(a)[0] == "exited" for a in AGENTS), 300, "agents done", comp)
-        agents = {a: (comp.state(a)[1], _summary(comp.logs(a))) for a in AGENTS}
-        for a in AGENTS:  # what went wrong, if anything, shows in the test's output
-            bad = [ln for ln in comp.logs(a).splitlines() if " WARNING " in ln or " ERROR " in ln]
+        done = lambda: all(comp.state(c)[0] == "exited" for c in ids.values())  # noqa: E731
+        _wait(done, 300, "agents done", comp)
+        agents = {a: (comp.state(c)[1], _summary(comp.logs(c))) for a, c in ids.items()}
+        for a, c in sorted(ids.items()):  # what went wrong, if anything, shows in the output
+            bad = [ln for ln in comp.logs(c).splitlines() if " WARNING " in ln or " ERROR " in ln]
             print(f"--- {a}: {len(bad)} warnings/errors", *bad[-12:], sep="\n")
         stop = comp.compose("stop", "ground", "world", timeout=120)
         assert stop.returncode == 0, stop.stderr
         ground = _summary(comp.logs("ground"))
-        yield {"agents": agents, "ground": ground, "cut_s": cut_s, "uav3_log": comp.logs("uav3")}
+        yield {"agents": agents, "ground": ground, "cut_s": cut_s}
     finally:
         comp.down()
 
@@ -306,12 +331,12 @@ def test_every_measurement_lands_once_through_the_containers(composition: dict[s
 
 @docker
 def test_a_cut_ground_link_is_relayed_by_the_mesh(composition: dict[str, Any]) -> None:
-    _, uav3 = composition["agents"]["uav3"]
-    states = [s for _, s in uav3["link_log"]]
-    print(f"uav3 ground link: {uav3['link_log']}; cut {composition['cut_s']:.1f} s; "
-          f"sent through a peer: {uav3['relayed_sent']}")  # fmt: skip
-    assert "relayed" in states, uav3["link_log"]
-    assert uav3["relayed_sent"] > 0
+    _, cut = composition["agents"][CUT]
+    states = [s for _, s in cut["link_log"]]
+    print(f"{CUT} ground link: {cut['link_log']}; cut {composition['cut_s']:.1f} s; "
+          f"sent through a peer: {cut['relayed_sent']}")  # fmt: skip
+    assert "relayed" in states, cut["link_log"]
+    assert cut["relayed_sent"] > 0
     assert states[-1] == "direct"  # and back on its own link after the reconnect
 
 
