@@ -5,14 +5,17 @@
    world``: the hidden truth, the drifters and the mission clock) on free
    loopback ports, and wait until both serve.
 3. Start N agents (``swarm agent``). Each is a Zenoh router that listens on
-   its own port and connects to the ground and to every earlier agent (a
-   mesh); the world is a leaf behind the ground, so it relays nothing. The
+   its own port and connects to the ground only; the ground's gossip tells it
+   the other agents' ports and it links to each (``--autoconnect``, a mesh;
+   docs/bus.md, "Discovery"). The world listens on nothing and autoconnects
+   to nothing: a leaf behind the ground, so it relays nothing. The
    agents take the mission's time from the world's clock: at ``--speedup
    30`` a 90 s planning step takes 3 s of wall time.
 4. ``--cut-link AGENT@T1-T2`` routes that agent's ground link through a
    userspace TCP proxy (:class:`~swarm.bus.linkemu.LinkEmulator`) that
    swallows every byte from mission time T1 to T2, so its traffic goes
-   through a peer.
+   through a peer. That agent does not autoconnect: it would dial the
+   ground's gossiped loopback port around the cut. Its peers dial it.
 5. Wait until every agent has flown its steps, read its drifters and had
    every event acknowledged. Stop the world (it writes its summary), ask the
    ground for its summary so far (SIGUSR1) and write the report, then keep
@@ -442,13 +445,13 @@ class _Mission:
 
     # ------------------------------------------------------------------ the children
     def start(self) -> None:
-        """Ground, world, agents (a mesh), and the monitor behind the ground."""
+        """Ground, world, agents (a mesh by gossip), and the monitor behind the ground."""
         from swarm.bus.linkemu import LinkEmulator
         from swarm.sensing.reachable import reach_radius_m
 
         args, out = self.args, self.out
-        ports = _free_ports(args.agents + 2)
-        g_port, w_port, a_ports = ports[0], ports[1], ports[2:]
+        ports = _free_ports(args.agents + 1)
+        g_port, a_ports = ports[0], ports[1:]
         py = [sys.executable, "-m", "swarm.cli"]
         dash_at = _dashboard_address(args.dashboard)
         token_file = out / "operator-token"
@@ -473,8 +476,7 @@ class _Mission:
             print(f"swarm sim: dashboard {self.dash_url} (operator token in {token_file})",
                   file=sys.stderr, flush=True)  # fmt: skip
         self.children.spawn("world", [
-            *py, "world", "--mission", args.mission, "--listen", f"{proto}/127.0.0.1:{w_port}",
-            "--connect", f"{proto}/127.0.0.1:{g_port}", "--scenario", args.scenario,
+            *py, "world", "--mission", args.mission, "--connect", f"{proto}/127.0.0.1:{g_port}", "--scenario", args.scenario,
             "--truth-seed", str(args.truth_seed), "--first-step", str(self.first),
             "--truth", args.truth, "--steps", str(self.steps),
             "--time-scale", repr(args.time_scale),
@@ -489,13 +491,13 @@ class _Mission:
                 self.proxies[agent] = LinkEmulator(("127.0.0.1", g_port))
         for i, aid in enumerate(self.ids):
             port = self.proxies[aid].port if aid in self.proxies else g_port
-            conn = [f"{proto}/127.0.0.1:{port}"]
-            conn += [f"{proto}/127.0.0.1:{a_ports[j]}" for j in range(i)]
             cmd = [*py, "agent", "--id", aid, "--mission", args.mission, "--certify", self.certify,
                    "--listen", f"{proto}/127.0.0.1:{a_ports[i]}", "--data-dir", str(out / aid),
-                   "--start-cell", "{},{}".format(*self.starts[i]), "--json"]  # fmt: skip
-            for c in conn:  # (no --timeout: the world may slow the mission down)
-                cmd += ["--connect", c]
+                   "--start-cell", "{},{}".format(*self.starts[i]), "--json",
+                   "--connect", f"{proto}/127.0.0.1:{port}"]  # fmt: skip
+            if aid not in self.proxies:  # (a cut agent is dialled by its peers: module doc)
+                cmd.append("--autoconnect")
+            # (no --timeout: the world may slow the mission down)
             self.children.spawn(aid, cmd + bus_cfg(aid))
         self.monitor = _Monitor(
             args.mission, g_port, epoch, args.time_scale, proto=proto,
