@@ -29,8 +29,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from swarm.errors import InputError
 from swarm.messages import is_valid_id
+from swarm.security.errors import KeysError
 
 if TYPE_CHECKING:
     from cryptography import x509
@@ -41,10 +41,6 @@ __all__ = ["ROLES", "KeysError", "MissionKeys", "add_arguments", "init_keys", "n
 
 #: Roles a node of the roster may have (a monitor only listens: it may write nothing).
 ROLES = ("ground", "agent", "world", "monitor")
-
-
-class KeysError(InputError):
-    """Bad key material, a bad roster, or a key folder that cannot be written."""
 
 
 @dataclass(frozen=True)

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from swarm.messages import is_valid_id
-from swarm.security.pki import KeysError
+from swarm.security.errors import KeysError
 
 __all__ = ["SLOTS_FILE", "Claim", "ClaimError", "claim_identity", "read_slots", "slot_ids",
            "write_slots"]  # fmt: skip
