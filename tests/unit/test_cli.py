@@ -369,7 +369,7 @@ EXIT_CODES = {
     "DatabaseError": 1, "DatabaseFileError": 2, "WorldError": 1, "SimError": 1,
     "AgentConfigError": 2, "ReportError": 2, "ReadRefused": 1, "OutboxError": 1,
     "OutboxFileError": 2, "VehicleError": 1, "VehicleLinkError": 1, "MissionRejected": 1,
-    "StoreError": 1, "StoreFileError": 2, "ExportError": 1,
+    "StoreError": 1, "ClaimError": 2, "StoreFileError": 2, "ExportError": 1,
 }  # fmt: skip
 
 
