@@ -91,6 +91,7 @@ from agents.report import (
 from agents.sensors import Sensor
 from agents.swarm_view import SwarmView
 from agents.vehicles import Vehicle, VehicleStatus
+from agents.watchdog import UplinkWatchdog
 from swarm.bus.keys import (
     ack_key,
     agents_selector,
@@ -184,6 +185,7 @@ class Agent:
         #: where the UAV started (and goes home to), and whether that is on the map yet
         self.home_cell, self.start_placed = homing.initial_home(cfg, self.progress)
         self.courier = Courier(self.id, transport, self.outbox, self._seq, cfg.ground_id)
+        self.watchdog = UplinkWatchdog(transport, self.outbox, cfg.ground_id)  # dead links
         self.flight = Flight(
             self.id, vehicle=vehicle, factory=vehicle_factory, worker=worker, post=self._post,
             tour_home=cfg.tour_home_m > 0, takeoff_alt_m=cfg.alt_m if cfg.takeoff else None,
@@ -484,6 +486,7 @@ class Agent:
             self._last_state = now
             self.publish_state()
         self.fetch.retry(now)
+        self.watchdog.check()  # before the re-sends: a re-open makes every event due
         self.courier.resend_due(now)
         s = self.mission_step(now)
         # a (re)started agent first listens for its peers' states, or it would plan alone

@@ -18,7 +18,14 @@ Channels
 Presence
     A node declares the liveliness token ``alive/<role>/<id>``
     (:meth:`BusNode.announce`); :class:`~swarm.bus.links.LinkMonitor` tells
-    ``"direct"``, ``"relayed"`` or ``"lost"`` per peer.
+    ``"direct"``, ``"relayed"`` or ``"lost"`` per peer, and how long a link
+    has been up without its peer's declarations (:meth:`BusNode.deaf_s`,
+    :meth:`BusNode.unheard_s`: a Zenoh routing bug, docs/zenoh-bugs.md).
+
+Re-opening
+    :meth:`BusNode.reopen` closes the session and opens a new one (a new Zenoh
+    id) with everything declared again; the agents' uplink watchdog
+    (:mod:`agents.watchdog`) does so when a link is up but dead.
 
 The parts, by job (every name is also importable from this module):
 
@@ -28,9 +35,12 @@ The parts, by job (every name is also importable from this module):
 - :mod:`swarm.bus.receive`: the receiving path (inbox thread, decode,
   de-duplication, handler: :class:`Receiver`, :func:`decode_on`);
 - :mod:`swarm.bus.links`: :class:`LinkMonitor`;
+- :mod:`swarm.bus.publishers`: the publishers of one session, made on first use
+  (:class:`~swarm.bus.publishers.SessionPublishers`);
+- :mod:`swarm.bus.queries`: answering a query, reading its replies;
 - :mod:`swarm.bus.transfer`: database transfer in chunks
   (:func:`database_chunks`, :func:`serve_database`, :func:`fetch_database`);
-- this module: :class:`BusNode`, the Zenoh session and its channels.
+- this module: :class:`BusNode`, the Zenoh session, its channels and its re-opening.
 
 Errors::
 
@@ -60,6 +70,8 @@ import zenoh.ext as zext
 from swarm.bus.config import BusConfig, BusConfigError, open_session, zenoh_id
 from swarm.bus.keys import KeyExprError, alive_key, alive_selector, parse_key
 from swarm.bus.links import LinkMonitor
+from swarm.bus.publishers import SessionPublishers, StalePublishers
+from swarm.bus.queries import answer_query, read_replies
 from swarm.bus.receive import Handle, Inbox, Receiver, decode_on, key_expr
 from swarm.bus.transfer import (
     DEFAULT_CHUNK_BYTES,
@@ -81,10 +93,8 @@ from swarm.bus.transport import (
     check_outgoing,
     request_payload,
 )
-from swarm.errors import SwarmError
 from swarm.messages import (
     MAX_PAYLOAD_BYTES,
-    DecodeError,
     DecodeStats,
     Message,
 )
@@ -188,8 +198,6 @@ class BusNode:
         fifo_size: int = 65536,
     ) -> None:
         alive_key(mission, role, node_id)  # validates the ids
-        self._zid = zenoh_id(mission, node_id, secrets.token_hex(8))
-        self._token_key = alive_key(mission, role, node_id, self._zid)
         if not math.isfinite(heartbeat_s) or heartbeat_s <= 0:
             raise ValueError(f"heartbeat_s: {heartbeat_s} is not > 0")
         if not math.isfinite(first_match_s) or first_match_s < 0:
@@ -214,11 +222,9 @@ class BusNode:
         self._counters = BusCounters()
         self._lock = threading.RLock()
         self._closed = False
-        self._publishers: dict[str, zenoh.Publisher] = {}
-        self._reliable: dict[str, zext.AdvancedPublisher] = {}
-        self._reliable_ready: dict[str, threading.Event] = {}
         self._handles: list[Handle] = []
         self._token: zenoh.LivelinessToken | None = None
+        self._announced = False
         self._security: Any = None
         acl = None
         if config.signing is not None:
@@ -233,7 +239,9 @@ class BusNode:
                 raise BusConfigError(f"signing: {exc}") from None
             if config.tls is not None:
                 acl = access_control(self._security.verifier.roster, mission, role)
-        self._session = open_session(config, zid=self._zid, access_control=acl)
+        self._acl = acl
+        self._session = self._open_session()
+        self._pubs = self._publishers_of(self._session)
         try:
             self._links = LinkMonitor(self._session, mission, node_id=node_id)
             if announce:
@@ -287,7 +295,7 @@ class BusNode:
 
     @property
     def zid(self) -> str:
-        """This node's Zenoh id."""
+        """This node's Zenoh id (a new one after each :meth:`reopen`)."""
         return str(self._session.zid())
 
     @property
@@ -305,6 +313,7 @@ class BusNode:
         """Declare this node's liveliness token ``alive/<role>/<id>`` (idempotent)."""
         with self._lock:
             self._check_open()
+            self._announced = True
             if self._token is None:
                 self._token = self._session.liveliness().declare_token(self._token_key)
 
@@ -345,26 +354,13 @@ class BusNode:
                 return
             inbox.put((key, sample.kind == zenoh.SampleKind.PUT))
 
-        with self._lock:
-            self._check_open()
-            sub = self._session.liveliness().declare_subscriber(selector, on_sample, history=True)
-            return self._register(Handle(f"alive {selector}", [sub.undeclare, inbox.close]))
+        def declare(session: zenoh.Session) -> list[Callable[[], Any]]:
+            sub = session.liveliness().declare_subscriber(selector, on_sample, history=True)
+            return [sub.undeclare]
+
+        return self._declare(f"alive {selector}", declare, inbox)
 
     # ------------------------------------------------------------------ publishing
-
-    def _plain_publisher(self, key: str) -> zenoh.Publisher:
-        with self._lock:
-            self._check_open()
-            pub = self._publishers.get(key)
-            if pub is None:
-                pub = self._session.declare_publisher(
-                    key,
-                    congestion_control=zenoh.CongestionControl.DROP,
-                    reliability=zenoh.Reliability.BEST_EFFORT,
-                    express=True,
-                )
-                self._publishers[key] = pub
-            return pub
 
     def wait_matching(self, key: str, *, timeout: float) -> bool:
         """Wait until some subscriber (this node's included) matches concrete ``key``.
@@ -381,17 +377,17 @@ class BusNode:
             The node is closed.
         """
         parse_key(key)
-        pub = self._plain_publisher(key)
-        matched = threading.Event()
-        listener = pub.declare_matching_listener(
-            lambda status: matched.set() if status.matching else None
-        )
-        try:
-            # matching_status is a MatchingStatus object (always truthy), not a bool
-            status: Any = pub.matching_status
-            return bool(status.matching) or matched.wait(timeout)
-        finally:
-            listener.undeclare()
+        for _ in range(2):
+            self._check_open()
+            pubs = self._pubs
+            try:
+                return pubs.wait_matching(key, timeout)
+            except StalePublishers:
+                with self._lock:  # a re-open under way holds it: wait for its end
+                    self._check_open()
+                    if pubs is self._pubs:
+                        raise BusError(f"bus node {self._node_id!r}: publishers closed") from None
+        raise BusError(f"wait on {key!r} failed: the session was re-opened twice")
 
     def publish(self, key: str, msg: Message) -> None:
         """Send state on concrete ``key``: best effort, congestion control DROP.
@@ -404,7 +400,7 @@ class BusNode:
             Too large for the links, or the node is closed.
         """
         payload = check_outgoing(key, msg, max_bytes=self._max_bytes, security=self._security)
-        self._put(self._plain_publisher(key), key, payload)
+        self._put(key, payload, lambda pubs: pubs.plain(key))
 
     def publish_reliable(self, key: str, msg: Message) -> None:
         """Send an event or estimate on concrete ``key``: cached, heartbeats, BLOCK.
@@ -427,47 +423,7 @@ class BusNode:
             Too large for the links, or the node is closed.
         """
         payload = check_outgoing(key, msg, max_bytes=self._max_bytes, security=self._security)
-        first = False
-        with self._lock:
-            self._check_open()
-            pub = self._reliable.get(key)
-            if pub is None:
-                first = True
-                cache = 1 if type(msg).MAX_BYTES > (1 << 20) else self._tuning.reliable_cache
-                pub = zext.declare_advanced_publisher(
-                    self._session,
-                    key,
-                    congestion_control=zenoh.CongestionControl.BLOCK,
-                    reliability=zenoh.Reliability.RELIABLE,
-                    cache=zext.CacheConfig(
-                        cache,
-                        replies_config=zext.RepliesConfig(
-                            congestion_control=zenoh.CongestionControl.BLOCK
-                        ),
-                    ),
-                    sample_miss_detection=zext.MissDetectionConfig(
-                        heartbeat=self._tuning.heartbeat_s, sporadic_heartbeat=None
-                    ),
-                    publisher_detection=True,
-                )
-                self._reliable[key] = pub
-                self._reliable_ready[key] = threading.Event()
-            ready = self._reliable_ready[key]
-        if first:
-            try:
-                t0 = time.monotonic()
-                matched = self.wait_matching(key, timeout=self._tuning.first_match_s)
-                log.info(
-                    "first reliable sample on %s: %s after %.3f s",
-                    key,
-                    "subscriber known" if matched else "no subscriber",
-                    time.monotonic() - t0,
-                )
-            finally:
-                ready.set()
-        else:
-            ready.wait()
-        self._put(pub, key, payload)
+        self._put(key, payload, lambda pubs: pubs.reliable(key, type(msg)))
 
     def publish_raw(self, key: str, payload: bytes, *, reliable: bool = False) -> None:
         """Send bytes without any check (tests of receivers; never for real data)."""
@@ -477,13 +433,28 @@ class BusNode:
         else:
             self._session.put(key, payload)
 
-    def _put(self, pub: zenoh.Publisher | zext.AdvancedPublisher, key: str, payload: bytes) -> None:
-        try:
-            pub.put(payload)
-        except zenoh.ZError as e:
+    def _put(
+        self,
+        key: str,
+        payload: bytes,
+        publisher: Callable[[SessionPublishers], zenoh.Publisher | zext.AdvancedPublisher],
+    ) -> None:
+        """Put ``payload`` on ``publisher(...)`` of this session's publishers; once more on the
+        new session's if the node re-opened its session meanwhile."""
+        for _ in range(2):
             self._check_open()
-            raise BusError(f"publishing on {key!r} failed: {e}") from None
-        self._counters.add("published")
+            pubs = self._pubs
+            try:
+                publisher(pubs).put(payload)
+            except (zenoh.ZError, StalePublishers) as e:
+                with self._lock:  # a re-open under way holds it: wait for its end
+                    self._check_open()
+                    if pubs is self._pubs:
+                        raise BusError(f"publishing on {key!r} failed: {e}") from None
+                continue  # re-opened meanwhile: once more on the new session
+            self._counters.add("published")
+            return
+        raise BusError(f"publishing on {key!r} failed: the session was re-opened twice")
 
     # ------------------------------------------------------------------ subscribing
 
@@ -536,28 +507,20 @@ class BusNode:
             self._counters.add("missed", miss.nb)
             log.warning("%s: %d samples missed from %s", selector, miss.nb, miss.source)
 
-        parts: list[Callable[[], Any]] = []
-        with self._lock:
-            self._check_open()
-            try:
-                if reliable:
-                    sub = zext.declare_advanced_subscriber(
-                        self._session,
-                        ke,
-                        on_sample,
-                        history=zext.HistoryConfig(detect_late_publishers=True),
-                        recovery=zext.RecoveryConfig(periodic_queries=None, heartbeat=True),
-                    )
-                    listener = sub.sample_miss_listener(on_miss)
-                    parts += [listener.undeclare, sub.undeclare]
-                else:
-                    plain = self._session.declare_subscriber(ke, on_sample)
-                    parts.append(plain.undeclare)
-            except BaseException:
-                inbox.close()
-                raise
-            parts.append(inbox.close)
-            return self._register(Handle(f"subscription {selector}", parts))
+        def declare(session: zenoh.Session) -> list[Callable[[], Any]]:
+            if not reliable:
+                return [session.declare_subscriber(ke, on_sample).undeclare]
+            sub = zext.declare_advanced_subscriber(
+                session,
+                ke,
+                on_sample,
+                history=zext.HistoryConfig(detect_late_publishers=True),
+                recovery=zext.RecoveryConfig(periodic_queries=None, heartbeat=True),
+            )
+            listener = sub.sample_miss_listener(on_miss)
+            return [listener.undeclare, sub.undeclare]
+
+        return self._declare(f"subscription {selector}", declare, inbox)
 
     # ------------------------------------------------------------------ queries
 
@@ -582,71 +545,19 @@ class BusNode:
         self._check_open()
 
         def process(query: zenoh.Query) -> None:
-            asked = str(query.key_expr)
-            try:
-                request: Message | None = None
-                if query.payload is not None:
-                    raw = query.payload.to_bytes()
-                    if self._security is None:
-                        request = self._stats.decode(raw, key=asked, max_bytes=self._max_bytes)
-                    else:  # a request names no type by its key: open, then any type
-                        try:
-                            signer, raw = self._security.open(asked, raw)
-                        except DecodeError as e:
-                            self._stats.record(e, key=asked)
-                            raise BusError(
-                                "the query's request is not signed by the mission"
-                            ) from None
-                        request = self._stats.decode(raw, key=asked, max_bytes=self._max_bytes)
-                        if request is not None:
-                            try:
-                                self._security.check(asked, signer, request, fresh=False)
-                            except DecodeError as e:
-                                self._stats.record(e, key=asked)
-                                request = None
-                    if request is None:
-                        raise BusError("the query's request message does not decode")
-                for reply_key, msg in handler(asked, request):
-                    if not key_expr(reply_key, "reply key").intersects(asked):
-                        log.warning(
-                            "queryable %s: reply key %s is outside query %s", key, reply_key, asked
-                        )
-                        continue
-                    payload = check_outgoing(
-                        reply_key, msg, max_bytes=self._max_bytes, security=self._security
-                    )
-                    query.reply(
-                        reply_key, payload, congestion_control=zenoh.CongestionControl.BLOCK
-                    )
-                    self._counters.add("published")
-            except SwarmError as e:  # a typed refusal (bad request): one line, no traceback
-                self._counters.add("query_errors")
-                log.warning("queryable %s refused query %s: %s", key, asked, e)
-                try:
-                    query.reply_err(f"{type(e).__name__}: {e}".encode())
-                except zenoh.ZError:
-                    pass
-            except Exception as e:
-                self._counters.add("query_errors")
-                log.exception("queryable %s failed on query %s", key, asked)
-                try:
-                    query.reply_err(f"{type(e).__name__}: {e}".encode())
-                except zenoh.ZError:
-                    pass  # the querier is gone; nothing to tell
-            finally:
-                query.drop()
+            answer_query(
+                query, handler, key=key, stats=self._stats, counters=self._counters,
+                max_bytes=self._max_bytes, security=self._security,
+            )  # fmt: skip
 
         inbox: Inbox[zenoh.Query] = Inbox(
             f"queryable:{key}", process, maxlen=self._tuning.fifo_size, counters=self._counters
         )
-        with self._lock:
-            self._check_open()
-            try:
-                queryable = self._session.declare_queryable(ke, inbox.put, complete=True)
-            except BaseException:
-                inbox.close()
-                raise
-            return self._register(Handle(f"queryable {key}", [queryable.undeclare, inbox.close]))
+
+        def declare(session: zenoh.Session) -> list[Callable[[], Any]]:
+            return [session.declare_queryable(ke, inbox.put, complete=True).undeclare]
+
+        return self._declare(f"queryable {key}", declare, inbox)
 
     def query(
         self,
@@ -693,25 +604,10 @@ class BusNode:
         except zenoh.ZError as e:
             self._check_open()
             raise BusError(f"query {selector!r} failed: {e}") from None
-        out: list[tuple[str, Message]] = []
-        for reply in replies:
-            sample = reply.ok
-            if sample is None:
-                self._counters.add("query_errors")
-                err = reply.err
-                text = err.payload.to_string() if err is not None else "?"
-                log.warning("query %s: error reply: %s", selector, text)
-                if errors is not None:
-                    errors.append(text)
-                continue
-            key = str(sample.key_expr)
-            msg = decode_on(
-                key, sample.payload.to_bytes(), self._stats, max_bytes=self._max_bytes,
-                security=self._security,
-            )  # fmt: skip
-            if msg is not None:
-                out.append((key, msg))
-        return out
+        return read_replies(
+            replies, selector, stats=self._stats, counters=self._counters,
+            max_bytes=self._max_bytes, security=self._security, errors=errors,
+        )  # fmt: skip
 
     def get(
         self, selector: str, *, timeout: float = 10.0, request: Message | None = None
@@ -720,6 +616,113 @@ class BusNode:
         return self.query(selector, timeout=timeout, request=request)
 
     # ------------------------------------------------------------------ lifecycle
+
+    def _declare(
+        self,
+        name: str,
+        declare: Callable[[zenoh.Session], list[Callable[[], Any]]],
+        inbox: Inbox[Any],
+    ) -> Handle:
+        """A handle whose Zenoh side ``declare`` makes now, and again after :meth:`reopen`."""
+        with self._lock:
+            self._check_open()
+            try:
+                handle = Handle(name, [inbox.close], declare=declare, session=self._session)
+            except BaseException:
+                inbox.close()
+                raise
+            return self._register(handle)
+
+    def _publishers_of(self, session: zenoh.Session) -> SessionPublishers:
+        t = self._tuning
+        return SessionPublishers(
+            session,
+            reliable_cache=t.reliable_cache,
+            heartbeat_s=t.heartbeat_s,
+            first_match_s=t.first_match_s,
+        )
+
+    def _open_session(self) -> zenoh.Session:
+        """A session with a new Zenoh id (and the token key that carries it)."""
+        self._zid = zenoh_id(self._mission, self._node_id, secrets.token_hex(8))
+        self._token_key = alive_key(self._mission, self._role, self._node_id, self._zid)
+        return open_session(self._config, zid=self._zid, access_control=self._acl)
+
+    def deaf_s(self, peer: str) -> float:
+        """How long a transport to ``peer`` has been open without its token, s (:meth:`LinkMonitor.deaf_s`)."""
+        return self._links.deaf_s(peer)
+
+    def unheard_s(self) -> float:
+        """The longest a router's transport has been open with no token of it, s (:meth:`LinkMonitor.unheard_s`)."""
+        return self._links.unheard_s()
+
+    def reopen(self, reason: str, *, pause_s: float = 0.5, tries: int = 5) -> None:
+        """Close the Zenoh session and open a new one (a new Zenoh id), with everything on it.
+
+        A workaround for Zenoh routing bugs that leave a link up but dead
+        (docs/zenoh-bugs.md): the subscriptions, queryables, alive watches and
+        the liveliness token are declared again on the new session, publishers
+        on their next use. The handles, their inbox threads and their
+        de-duplication stay, so a handler never sees a message twice; what the
+        new subscriptions get from the publishers' caches is counted as
+        duplicates. A publication racing with the re-open is sent again on the
+        new session. Samples in the old session's publisher caches are gone
+        with it: reliable data must be re-sent by its owner (the agent's outbox
+        does). Logged once at WARNING with ``reason``, counted as ``reopens``.
+
+        The new session opens ``pause_s`` after the old one closed: a router
+        that connects within about 0.1 s of another router closing its
+        session to the same router gets none of that router's declarations.
+        Opening is tried ``tries`` times, ``pause_s`` apart (a listen port
+        still held).
+
+        Raises
+        ------
+        BusError
+            The node is closed, or no new session could be opened (the node
+            is closed then).
+        """
+        with self._lock:
+            self._check_open()
+            old_zid = self._zid
+            self._token = None
+            self._pubs.close()
+            self._session.close()
+            error: BusConfigError | None = None
+            for _ in range(max(1, tries)):
+                time.sleep(pause_s)
+                try:
+                    session = self._open_session()
+                    break
+                except BusConfigError as e:
+                    error = e
+            else:
+                self._closed = True
+                handles, self._handles = list(self._handles), []
+                log.error("bus node %s: could not re-open its session: %s", self._node_id, error)
+                for handle in handles:
+                    handle.on_close = None
+                    handle.close()
+                self._links.close()
+                raise BusError(f"bus node {self._node_id!r}: re-open failed: {error}")
+            self._session = session
+            self._pubs = self._publishers_of(session)
+            self._links.attach(session)
+            for handle in self._handles:
+                try:
+                    handle.redeclare(session)
+                except zenoh.ZError as e:  # not expected: say which one is gone
+                    self._counters.add("handler_errors")
+                    log.error(
+                        "bus node %s: %s not declared again: %s", self._node_id, handle.name, e
+                    )
+            if self._announced:
+                self._token = session.liveliness().declare_token(self._token_key)
+            self._counters.add("reopens")
+        log.warning(
+            "bus node %s: Zenoh session re-opened (zid %s -> %s): %s",
+            self._node_id, old_zid, self._zid, reason,
+        )  # fmt: skip
 
     def _register(self, handle: Handle) -> Handle:
         self._handles.append(handle)
@@ -742,24 +745,11 @@ class BusNode:
             self._closed = True
             handles = list(self._handles)
             self._handles.clear()
-            publishers: list[zenoh.Publisher | zext.AdvancedPublisher] = [
-                *self._publishers.values(),
-                *self._reliable.values(),
-            ]
-            self._publishers.clear()
-            self._reliable.clear()
-            for ready in self._reliable_ready.values():
-                ready.set()
-            self._reliable_ready.clear()
             token, self._token = self._token, None
         for handle in handles:
             handle.on_close = None
             handle.close()
-        for pub in publishers:
-            try:
-                pub.undeclare()
-            except zenoh.ZError as e:
-                log.debug("while closing a publisher: %s", e)
+        self._pubs.close()
         if token is not None:
             try:
                 token.undeclare()

@@ -236,21 +236,45 @@ class Inbox(Generic[_T]):
 
 
 class Handle:
-    """A :class:`Subscription` closing a list of parts once."""
+    """A :class:`Subscription` closing a list of parts once.
 
-    def __init__(self, name: str, parts: list[Callable[[], Any]]) -> None:
+    ``declare(session)``, when given, makes the Zenoh side of the subscription
+    on ``session`` and returns its undeclare callables: it runs at once on
+    ``session``, and again on the new session when the node re-opens
+    (:meth:`redeclare`). ``parts`` are the parts that outlive a session (the
+    inbox thread); they are closed after the Zenoh side.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        parts: list[Callable[[], Any]],
+        *,
+        declare: Callable[[Any], list[Callable[[], Any]]] | None = None,
+        session: Any = None,
+    ) -> None:
         self.name = name
         self._parts = parts
+        self._declare = declare
+        self._zenoh: list[Callable[[], Any]] = [] if declare is None else declare(session)
         self._lock = threading.Lock()
         self._closed = False
         self.on_close: Callable[[Handle], None] | None = None
+
+    def redeclare(self, session: Any) -> None:
+        """Make the Zenoh side again on ``session`` (the old one went with its session)."""
+        with self._lock:
+            if self._closed or self._declare is None:
+                return
+            self._zenoh = self._declare(session)
 
     def close(self) -> None:
         with self._lock:
             if self._closed:
                 return
             self._closed = True
-        for part in self._parts:
+            parts = [*self._zenoh, *self._parts]
+        for part in parts:
             try:
                 part()
             except zenoh.ZError as e:  # already undeclared with the session

@@ -57,6 +57,7 @@ COUNTERS = (
     "missed",  # samples a reliable subscription reports as missed (not recovered)
     "overflow",  # samples dropped because a subscription's inbox was full
     "query_errors",  # error replies and failed query handlers
+    "reopens",  # Zenoh sessions re-opened by a watchdog (BusNode.reopen, a dead link)
 )
 
 

@@ -14,6 +14,11 @@
    (:data:`RESTART_BUG`: a node now draws a new Zenoh id on every start).
 3. **Malformed payloads** on every key the processes subscribe to, from a
    plain Zenoh session, while a mission runs.
+4. **A frozen ground**: the ground station stopped with SIGSTOP for two
+   leases across a step, then resumed. Zenoh leaves one agent's router
+   without the ground's declarations in most such runs (docs/zenoh-bugs.md);
+   the agents' uplink watchdog re-opens that agent's session, and every
+   agent's queued events are stored within :data:`RECOVER_S` of the SIGCONT.
 
 What is observed from outside, without changes to the product: every
 process's log (``SWARM_LOG=INFO``: one line per step flown) and its
@@ -35,6 +40,7 @@ an observed message, with a generous timeout (2 shared cores).
 from __future__ import annotations
 
 import json
+import math
 import os
 import queue
 import signal
@@ -239,8 +245,11 @@ class Mission:
             self._world_at = (listen[0], host)
         return self._start(name, argv, host)
 
-    def set_epoch(self) -> float:
-        """Fix mission time 0 and start the world (drifters, reads) behind the first ground."""
+    def set_epoch(self, *, keep_up: bool = True) -> float:
+        """Fix mission time 0 and start the world (drifters, reads) behind the first ground.
+
+        ``keep_up=False``: the world never slows the mission down (a test that schedules a
+        fault at a planning step's wall time; an agent late to start skips steps instead)."""
         self.epoch = time.time() + STARTUP_S
         if self._world_at is not None:
             ground_ep, host = self._world_at
@@ -248,6 +257,8 @@ class Mission:
                     "--first-step", str(self.first_step), "--steps", str(self.steps),
                     "--epoch", repr(self.epoch), "--time-scale", repr(TIME_SCALE),
                     "--out", str(self.tmp / "world")]  # fmt: skip
+            if not keep_up:
+                argv.append("--no-keep-up")
             self._start("world", argv, host)
         return self.epoch
 
@@ -1063,6 +1074,120 @@ def test_malformed_payloads_on_every_subscribed_key(
     expected_ids = mission.expected_ids(flown)
     assert summary["measurement_ids"] == expected_ids
     assert_exactly_once(store_rows(tmp_path / "ground"), expected_ids, mission.first_step)
+
+
+# ----------------------------------------------------------------------------- 4. a frozen ground
+
+#: The ground is frozen (SIGSTOP) from this long before planning step FREEZE_STEP (or a later
+#: one, if the agents were late to start) starts...
+FREEZE_BEFORE_S = 1.8
+#: ...to this long after it (2.3 s in all: more than two leases of 1 s)
+FREEZE_AFTER_S = 0.5
+FREEZE_STEP = 3
+#: every agent's uplink is back this long after SIGCONT (its queued events stored)
+RECOVER_S = 5.0
+
+
+def outbox_events(data_dir: Path) -> list[tuple[str, str, float, float | None]]:
+    """(kind, id, put_at, acked_at) of every event of an agent's outbox (it may be running)."""
+    con = sqlite3.connect(f"file:{data_dir / 'outbox.sqlite'}?mode=ro", uri=True, timeout=10)
+    try:
+        rows = con.execute("SELECT kind, msg_id, put_at, acked_at FROM outbox ORDER BY seq")
+        return [(str(k), str(i), float(p), a) for k, i, p, a in rows.fetchall()]
+    finally:
+        con.close()
+
+
+def stored_at(ground_dir: Path) -> dict[tuple[str, str], float]:
+    """(kind, id) -> received_at of every drop and measurement in the ground's store."""
+    con = sqlite3.connect(f"file:{ground_dir / 'ground.sqlite'}?mode=ro", uri=True, timeout=10)
+    try:
+        out = {
+            ("drop", i): float(t) for i, t in con.execute("SELECT drop_id, received_at FROM drops")
+        }
+        for i, t in con.execute("SELECT measurement_id, received_at FROM measurements"):
+            out["measurement", i] = float(t)
+        return out
+    finally:
+        con.close()
+
+
+def test_a_ground_frozen_past_the_lease_gets_every_uplink_back(
+    loopback_mission: Callable[[int], Mission], tmp_path: Path
+) -> None:
+    """SIGSTOP the ground across a step for 2.3 s (two leases), SIGCONT it: within RECOVER_S
+    every agent's queued events are stored, and every later one within RECOVER_S of its send;
+    nothing lost, nothing stored twice."""
+    steps = 10
+    mission = loopback_mission(steps)
+    p_ground, p1, p2 = free_ports(3)
+    ground = mission.ground([loopback(p_ground)])
+    ground.wait_ready()
+    mission.set_epoch(keep_up=False)  # the freeze is scheduled at a step's wall time
+    uav1 = mission.agent("uav1", [loopback(p1)], [loopback(p_ground)])
+    uav2 = mission.agent("uav2", [loopback(p2)], [loopback(p_ground), loopback(p1)])
+    agents = (uav1, uav2)
+    try:
+        for a in agents:  # flying (a step skipped behind the clock on a slow host is fine)
+            a.wait_for(lambda a=a: bool(a.steps_flown()), "a first step")
+        # step FREEZE_STEP, or the first whose freeze is still ahead (agents late to start)
+        k = FREEZE_STEP
+        while mission.step_start(k) - FREEZE_BEFORE_S < time.time() + 0.2:
+            k += 1
+        assert k <= steps - 3, f"the agents started too late for a freeze: step {k}"
+        sleep_until(mission.step_start(k) - FREEZE_BEFORE_S)
+        ground.signal(signal.SIGSTOP)
+        t_stop = time.time()
+        sleep_until(mission.step_start(k) + FREEZE_AFTER_S)
+        ground.signal(signal.SIGCONT)
+        t_cont = time.time()
+        assert t_cont - t_stop >= 2.0  # two leases
+        # fail fast: what each agent had queued by SIGCONT is stored RECOVER_S later
+        sleep_until(t_cont + RECOVER_S + 0.5)
+        stored = stored_at(tmp_path / "ground")
+        for a in agents:
+            queued = [(kind, i) for kind, i, put, _ in outbox_events(tmp_path / a.name)
+                      if put <= t_cont]  # fmt: skip
+            missing = [e for e in queued if e not in stored]
+            assert not missing, (
+                f"{a.name}: uplink dead {RECOVER_S + 0.5:.1f} s after SIGCONT: {missing} not "
+                f"stored\n{mission.tails()}"
+            )
+        wait_finished(agents, mission)
+        summary = ground.stop()
+    except BaseException:
+        print(mission.tails())
+        raise
+    stored = stored_at(tmp_path / "ground")
+    # per agent, its uplink is back (s after SIGCONT) when the events it queued while the
+    # ground was frozen, and the first it made after, are stored; and the worst delay of a
+    # later event from its send
+    back: dict[str, float] = {}
+    later: dict[str, float] = {}
+    for a in agents:
+        events = outbox_events(tmp_path / a.name)
+        after = [(kind, i, put) for kind, i, put, _ in events if put > t_cont]
+        assert after, f"{a.name} made no event after the SIGCONT: {events}"
+        firsts = [(kind, i) for kind, i, put, _ in events if t_stop <= put <= t_cont]
+        firsts.append(after[0][:2])
+        back[a.name] = round(max(stored.get(e, math.inf) - t_cont for e in firsts), 2)
+        later[a.name] = round(
+            max(stored.get((kind, i), math.inf) - put for kind, i, put in after), 2
+        )
+    reopens = {a.name: a.summary()["bus"]["reopens"] for a in agents}
+    print(
+        f"ground frozen {t_cont - t_stop:.2f} s from mission step "
+        f"{(t_stop - mission.epoch) / STEP_S:.2f}; frozen-ground result "
+        + json.dumps({"back_s": back, "later_s": later, "reopens": reopens})
+    )
+    for a in agents:
+        assert back[a.name] <= RECOVER_S and later[a.name] <= RECOVER_S, (a.name, back, later)
+    # every step from the freeze on flown (an agent late to start skipped the first ones)
+    flown = {a.name: a.steps_flown() for a in agents}
+    assert all(set(f) >= set(range(k, steps)) for f in flown.values()), (k, flown)
+    expected = mission.expected_ids(flown)
+    assert summary["measurement_ids"] == expected
+    assert_exactly_once(store_rows(tmp_path / "ground"), expected, mission.first_step)
 
 
 if __name__ == "__main__":
