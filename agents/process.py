@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import logging
 import os
-import signal
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -34,6 +33,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from swarm.errors import InputError, SwarmError
+from swarm.lifecycle import stop_on_signals
 
 if TYPE_CHECKING:
     from agents.config import AgentFile
@@ -339,14 +339,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     _log_to(cfg_file)
     assert cfg_file.id is not None
     aid: str = cfg_file.id
-    stop = threading.Event()
-
-    def _stop(signum: int, _frame: object) -> None:
-        log.info("agent %s: signal %d, stopping", aid, signum)
-        stop.set()
-
-    signal.signal(signal.SIGTERM, _stop)
-    signal.signal(signal.SIGINT, _stop)
+    stop = stop_on_signals(f"agent {aid}")
     t0 = time.time()
     from swarm.sensing.warmup import warm_up
 

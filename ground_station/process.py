@@ -21,6 +21,7 @@ from typing import Any
 
 from swarm.durable import write_json_atomic
 from swarm.errors import InputError
+from swarm.lifecycle import stop_on_signals
 
 __all__ = ["add_arguments", "ensure_database", "run"]
 
@@ -206,14 +207,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if not db_path.exists():
         raise InputError(f"--database {db_path}: no such file")
     truth = parse_truth(args.sim_truth)
-    stop = threading.Event()
-
-    def _stop(signum: int, _frame: object) -> None:
-        log.info("ground: signal %d, stopping", signum)
-        stop.set()
-
-    signal.signal(signal.SIGTERM, _stop)
-    signal.signal(signal.SIGINT, _stop)
+    stop = stop_on_signals("ground")
     snapshot = threading.Event()
     signal.signal(signal.SIGUSR1, lambda _s, _f: snapshot.set())
     t0 = time.time()

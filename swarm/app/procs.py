@@ -7,6 +7,9 @@ On Linux each child also asks the kernel for SIGTERM when its owner dies
 (``PR_SET_PDEATHSIG``), so not even a SIGKILL of the owner leaves one behind.
 :func:`signals_as_interrupt` turns SIGTERM and SIGHUP into the owner's
 ``KeyboardInterrupt``, so its ``finally`` blocks run as on Ctrl-C.
+Each child is told its owner's pid (:data:`swarm.lifecycle.OWNER_ENV`): one
+orphaned by a SIGKILL of the owner bounds its own stop
+(:func:`swarm.lifecycle.stop_on_signals`), as nobody is left to SIGKILL it.
 """
 
 from __future__ import annotations
@@ -18,6 +21,8 @@ import subprocess
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
+
+from swarm.lifecycle import OWNER_ENV
 
 __all__ = ["Children", "signals_as_interrupt"]
 
@@ -53,12 +58,13 @@ class Children:
 
     def spawn(self, name: str, cmd: Sequence[str]) -> subprocess.Popen[bytes]:
         """Start ``cmd`` as ``name``; stdout to ``NAME.out``, stderr to ``NAME.log``."""
+        env = {**(os.environ if self.env is None else self.env), OWNER_ENV: str(os.getpid())}
         with (
             (self.log_dir / f"{name}.out").open("wb") as out,
             (self.log_dir / f"{name}.log").open("wb") as err,
         ):
             proc = subprocess.Popen(
-                list(cmd), stdout=out, stderr=err, env=self.env, start_new_session=True,
+                list(cmd), stdout=out, stderr=err, env=env, start_new_session=True,
                 preexec_fn=self._setup,
             )  # fmt: skip
         self.procs[name] = proc

@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import signal
 import threading
 import time
 from collections.abc import Iterator
@@ -38,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from swarm.errors import InputError
+from swarm.lifecycle import stop_on_signals
 
 __all__ = ["add_arguments", "run"]
 
@@ -203,14 +203,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             depth_error_m=r.depth_error_m if depth_sensor else None, stranded=r.stranded,
         )  # fmt: skip
 
-    stop = threading.Event()
-
-    def _stop(signum: int, _frame: object) -> None:
-        log.info("world: signal %d, stopping", signum)
-        stop.set()
-
-    signal.signal(signal.SIGTERM, _stop)
-    signal.signal(signal.SIGINT, _stop)
+    stop = stop_on_signals("world")
     cfg = BusConfig.from_args(args.listen, args.connect, args.bus_config)
     with BusNode(cfg, mission=args.mission, node_id=args.id, role="world", announce=False) as node:
         node_ref.append(node)

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -175,7 +177,26 @@ def test_children_die_with_a_killed_sim(tmp_path: Path) -> None:
     end = time.monotonic() + 30
     while _procs_under(str(out)) and time.monotonic() < end:
         time.sleep(0.2)
-    assert _procs_under(str(out)) == []
+    assert _procs_under(str(out)) == [], _survivors(out)
+    for log in (out / "logs").glob("*.log"):  # a stop that hung and was ended: say where
+        text = log.read_text(errors="replace")
+        if "most recent call first" in text:
+            warnings.warn(
+                f"{log.name}: its stop hung past the grace:\n{text[-4000:]}", stacklevel=1
+            )
+
+
+def _survivors(out: Path) -> str:
+    """What outlived the sim: each survivor's command line and the last lines of every log."""
+    lines = []
+    for pid in _procs_under(str(out)):
+        with contextlib.suppress(OSError):
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+            lines.append(f"{pid}: {cmd[:300]}")
+    for log in sorted((out / "logs").glob("*.log")):
+        tail = log.read_text(errors="replace").splitlines()[-40:]
+        lines.append(f"--- {log.name}\n" + "\n".join(tail))
+    return "\n".join(lines)
 
 
 @pytest.mark.slow
