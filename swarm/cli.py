@@ -164,6 +164,11 @@ def _build_parser() -> argparse.ArgumentParser:
         default=0,
         help="run members in N worker processes (default: threads, the model releases the GIL)",
     )
+    ens.add_argument(
+        "--scheduler",
+        metavar="tcp://HOST:PORT",
+        help="run members on the workers of this Dask scheduler (pip install 'floodswarm[cluster]')",
+    )
 
     exp_ = ground_sub.add_parser(
         "export", help="the store's estimate and events as NetCDF (CF), COG and GeoPackage"

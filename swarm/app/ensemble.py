@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 from typing import Any
 
@@ -19,20 +20,17 @@ def _fmt(v: Any) -> str:
 def run(args: argparse.Namespace) -> dict[str, Any]:
     from swarm.flood.scenario import load_scenario
     from swarm.pce.build import build_database
+    from swarm.pce.cluster import ensemble_executor
 
     check_out_file(args.out)
     scenario = load_scenario(args.scenario)
     if args.processes < 0:
         raise InputError(f"--processes must be >= 0, got {args.processes}")
-    executor = None
-    if args.processes:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
-        executor = ProcessPoolExecutor(
-            args.processes, mp_context=multiprocessing.get_context("spawn")
-        )
-    try:
+    with ensemble_executor(
+        args.scheduler,
+        processes=args.processes,
+        threads=max(1, min(os.cpu_count() or 1, args.members)),
+    ) as executor:
         rep = build_database(
             scenario,
             Path(args.out),
@@ -43,22 +41,31 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             executor=executor,
             progress=not (args.no_progress or args.json),
         )
-    finally:
-        if executor is not None:
-            executor.shutdown()
     out = rep.as_json()
+    out["executor"] = (
+        f"dask {args.scheduler}"
+        if args.scheduler
+        else f"{args.processes} processes"
+        if args.processes
+        else "threads"
+    )
     if not args.json:
         err = out["holdout_rel_error"]
         print(
             f"scenario {scenario.name}: {rep.members} members (+{rep.holdout} hold-out), "
             f"{rep.grid[0]}x{rep.grid[1]} cells, {rep.steps} steps, order {rep.order}"
         )
-        print(f"ensemble {rep.ensemble_s:.2f} s, fit {rep.fit_s:.3f} s, total {rep.total_s:.2f} s")
+        print(
+            f"ensemble {rep.ensemble_s:.2f} s ({out['executor']}), fit {rep.fit_s:.3f} s, total {rep.total_s:.2f} s"
+        )
         if err:
             print(
                 "hold-out relative error: velocity "
                 f"{_fmt(err['velocity'])} (always-wet {_fmt(out['holdout_always_wet']['velocity'])}, "
                 f"wet/dry edge {_fmt(out['holdout_wet_dry_edge']['velocity'])}), depth {_fmt(err['depth'])}"
             )
-        print(f"wrote {rep.path} (content sha256 {rep.content_sha256[:16]}...)")
+        print(
+            f"wrote {rep.path} (content sha256 {rep.content_sha256[:16]}...,"
+            f" data sha256 {rep.data_sha256[:16]}...)"
+        )
     return out

@@ -33,7 +33,12 @@ import numpy.typing as npt
 from swarm.errors import InputError
 from swarm.flood.model import run_flood
 from swarm.flood.scenario import Scenario
-from swarm.pce.database import CoefficientDatabase, GridInfo, write_database
+from swarm.pce.database import (
+    CoefficientDatabase,
+    GridInfo,
+    database_data_sha256,
+    write_database,
+)
 from swarm.pce.ensemble import run_ensemble
 from swarm.pce.expansion import HoldoutError, fit_pce, holdout_error, n_terms
 from swarm.pce.sampling import Prior, sample_priors
@@ -68,6 +73,8 @@ class BuildReport:
     holdout_wet_dry_edge: dict[str, float]
     holdout_per_step: dict[str, list[float]]
     content_sha256: str
+    #: the hash of the numbers (no creation time): equal for every executor that ran them
+    data_sha256: str
 
     def as_json(self) -> dict[str, Any]:
         """Plain-JSON form (NaN as None)."""
@@ -197,6 +204,7 @@ def build_database(
         holdout_wet_dry_edge=edge,
         holdout_per_step=per_step,
         content_sha256=digest,
+        data_sha256=database_data_sha256(out),
     )
 
 

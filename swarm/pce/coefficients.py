@@ -70,6 +70,9 @@ class CoefficientDatabase:
     content_sha256 : str
         Content hash (:mod:`swarm.pce.database`); set by :func:`read_database`, empty
         on an object built in memory.
+    data_sha256 : str
+        The hash of the same contents without the creation time: equal for two
+        builds of the same numbers; set by :func:`read_database`, else empty.
     error_maps : dict of str to ndarray of float32, shape (T, ny, nx)
         Optional per-cell root-mean-square hold-out error of each variable,
         in its units, >= 0.
@@ -91,6 +94,7 @@ class CoefficientDatabase:
     created: str = field(default_factory=_now_iso)
     software_version: str = __version__
     content_sha256: str = ""
+    data_sha256: str = ""
     error_maps: Mapping[str, npt.NDArray[np.floating[Any]]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:

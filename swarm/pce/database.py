@@ -87,6 +87,11 @@ in Python's shortest round-trip form and NaN as ``NaN``. An HDF5 object referenc
 absolute path of the object it points to (``null`` for one no longer linked), so
 the hash says which scale is attached to which dimension, not where HDF5 put it.
 
+``data_sha256`` (root attribute) is the SHA-256 of the same records without the
+root's ``created`` (and without either hash): two builds of the same numbers,
+on any executor or day, have the same ``data_sha256``; their ``content_sha256``
+differs by the creation time. :func:`read_database` checks both.
+
 The *file* hash of :func:`file_sha256` is the SHA-256 of the raw file bytes. It
 protects a transfer: :func:`database_bytes_chunks` splits the file for the
 network and :func:`assemble_chunks` checks the reassembled bytes against it;
@@ -134,6 +139,7 @@ __all__ = [
     "GridInfo",
     "assemble_chunks",
     "database_bytes_chunks",
+    "database_data_sha256",
     "file_sha256",
     "read_coefficient_step",
     "read_database",
@@ -148,6 +154,9 @@ FORMAT = "floodswarm-pce-coefficients"
 
 _GZIP_LEVEL = 4
 _HASH_ATTR = "content_sha256"
+_DATA_HASH_ATTR = "data_sha256"
+#: root attributes that say when and how a file was made, not what it holds
+_PROVENANCE_ATTRS = frozenset({_HASH_ATTR, _DATA_HASH_ATTR, "created"})
 _READ_BLOCK = 1 << 20
 #: Errors of h5py / HDF5 on damaged files, turned into DatabaseError when reading.
 _LOW_LEVEL_ERRORS = (OSError, ValueError, LookupError, TypeError, RuntimeError)
@@ -198,6 +207,17 @@ def _record(h: Any, tag: bytes, payload: bytes | np.ndarray[Any, Any]) -> None:
     h.update(payload)
 
 
+class _Tee:
+    """Feeds every update to several hashes."""
+
+    def __init__(self, *hashes: Any) -> None:
+        self.hashes = hashes
+
+    def update(self, b: Any) -> None:
+        for h in self.hashes:
+            h.update(b)
+
+
 @dataclass
 class _Loaded:
     """Every object of a file: datasets' arrays and every object's attributes."""
@@ -205,6 +225,7 @@ class _Loaded:
     datasets: dict[str, np.ndarray[Any, Any]]
     attrs: dict[str, dict[str, Any]]
     digest: str
+    data_digest: str
 
 
 def _objects(f: h5py.File) -> list[tuple[str, h5py.Group | h5py.Dataset]]:
@@ -221,38 +242,40 @@ def _objects(f: h5py.File) -> list[tuple[str, h5py.Group | h5py.Dataset]]:
 
 def _load(f: h5py.File, where: str) -> _Loaded:
     """Read every object of ``f`` and compute the content hash (module docstring)."""
-    h = hashlib.sha256()
+    h, hd = hashlib.sha256(), hashlib.sha256()  # the content, and the data (docstring)
+    both = _Tee(h, hd)
     datasets: dict[str, np.ndarray[Any, Any]] = {}
     attrs: dict[str, dict[str, Any]] = {}
     for path, obj in _objects(f):
         try:
-            _record(h, b"P", path.encode("utf-8"))
+            _record(both, b"P", path.encode("utf-8"))
             if isinstance(obj, h5py.Dataset):
                 arr = np.asarray(obj[()])
                 datasets[path] = arr
                 text = arr.dtype.kind in "OSU"
                 dtype = b"str" if text else arr.dtype.newbyteorder("<").str.encode("ascii")
-                _record(h, b"D", dtype)
-                _record(h, b"S", _canonical_json(list(arr.shape)))
+                _record(both, b"D", dtype)
+                _record(both, b"S", _canonical_json(list(arr.shape)))
                 if text:
-                    _record(h, b"B", _canonical_json(arr))
+                    _record(both, b"B", _canonical_json(arr))
                 else:
                     data = np.ascontiguousarray(arr, dtype=arr.dtype.newbyteorder("<"))
-                    _record(h, b"B", data.reshape(-1).view(np.uint8))
+                    _record(both, b"B", data.reshape(-1).view(np.uint8))
             else:
-                _record(h, b"G", b"")
+                _record(both, b"G", b"")
             a: dict[str, Any] = {}
             for name in sorted(obj.attrs.keys(), key=lambda s: s.encode("utf-8")):
                 value = obj.attrs[name]
                 a[name] = value
                 if path == "/" and name == _HASH_ATTR:
                     continue
-                _record(h, b"A", name.encode("utf-8"))
-                _record(h, b"V", _canonical_json(_resolved(f, value)))
+                target = h if path == "/" and name in _PROVENANCE_ATTRS else both
+                _record(target, b"A", name.encode("utf-8"))
+                _record(target, b"V", _canonical_json(_resolved(f, value)))
             attrs[path] = a
         except _LOW_LEVEL_ERRORS as exc:
             raise DatabaseError(f"{where}: cannot read {path}: {exc}") from exc
-    return _Loaded(datasets=datasets, attrs=attrs, digest=h.hexdigest())
+    return _Loaded(datasets=datasets, attrs=attrs, digest=h.hexdigest(), data_digest=hd.hexdigest())
 
 
 # ----------------------------------------------------------------------------- writing
@@ -403,6 +426,7 @@ def write_database(path: str | os.PathLike[str], db: CoefficientDatabase) -> str
             _write(f, db)
             _write_cf(f, db)
         with h5py.File(tmp, "r+") as f:
+            f.attrs[_DATA_HASH_ATTR] = _load(f, tmp).data_digest
             digest = _load(f, tmp).digest
             f.attrs[_HASH_ATTR] = digest
         _fsync(tmp)
@@ -525,6 +549,7 @@ def _parse(loaded: _Loaded, where: str) -> CoefficientDatabase:
             created=attr("/", "created"),
             software_version=attr("/", "software_version"),
             content_sha256=str(_plain(at["/"].get(_HASH_ATTR, ""))),
+            data_sha256=str(_plain(at["/"].get(_DATA_HASH_ATTR, ""))),
             error_maps=maps,
         )
     except InputError as exc:
@@ -567,7 +592,18 @@ def read_database(path: str | os.PathLike[str], *, verify: bool = True) -> Coeff
             raise DatabaseFileError(
                 f"{where}: content hash mismatch: stored {stored}, computed {loaded.digest}"
             )
+        data = _plain(loaded.attrs["/"].get(_DATA_HASH_ATTR))
+        if data is not None and data != loaded.data_digest:
+            raise DatabaseFileError(
+                f"{where}: data hash mismatch: stored {data}, computed {loaded.data_digest}"
+            )
     return _parse(loaded, where)
+
+
+def database_data_sha256(path: str | os.PathLike[str]) -> str:
+    """The stored ``data_sha256`` of a database (unverified; "" in a file without one)."""
+    with _reading(path) as (f, _where):
+        return str(_plain(f.attrs.get(_DATA_HASH_ATTR, "")))
 
 
 def verify_database(path: str | os.PathLike[str]) -> str:
