@@ -18,6 +18,7 @@ agents plan on.
 from __future__ import annotations
 
 import logging
+from concurrent.futures import Executor
 from typing import Any
 
 import numpy as np
@@ -60,6 +61,9 @@ class PosteriorEstimator:
         Steps of the local surrogate published for the planners (>= 1).
     workers : int
         Threads of the model runs of a re-fit.
+    executor : concurrent.futures.Executor, optional
+        Where a re-fit's model runs go instead (e.g. a Dask cluster's); the same
+        numbers either way.
     """
 
     def __init__(
@@ -72,6 +76,7 @@ class PosteriorEstimator:
         draft_m: float = 0.05,
         local_steps: int = 6,
         workers: int = 2,
+        executor: Executor | None = None,
     ) -> None:
         if local_steps < 1 or calibration_seeds < 1:
             raise InputError("local_steps and calibration_seeds must be >= 1")
@@ -85,7 +90,7 @@ class PosteriorEstimator:
             )
         self.db = db
         self.local_steps = int(local_steps)
-        self.fields_fn = fields_function(scenario, workers=workers)
+        self.fields_fn = fields_function(scenario, workers=workers, executor=executor)
         self.calibration: dict[str, Any] = {}
         if model_error is None:
             from swarm.world.calibrate import calibrate_model_error

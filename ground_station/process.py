@@ -11,11 +11,13 @@ in the estimate first), which ``swarm sim`` reads for its report before a ``--li
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import os
 import signal
 import threading
 import time
+from concurrent.futures import Executor
 from pathlib import Path
 from typing import Any
 
@@ -55,6 +57,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--calibration-seeds", type=int, default=10,
         help="worlds the flood model's error is measured on at start (posterior)",
     )  # fmt: skip
+    p.add_argument(
+        "--scheduler", default=None, metavar="tcp://HOST:PORT",
+        help="run the database's ensemble and the posterior's re-fits on the workers of this "
+        "Dask scheduler (pip install 'floodswarm[cluster]'); default: local threads",
+    )  # fmt: skip
     p.add_argument("--duration", type=float, default=0.0, help="exit after this many s (0: run)")
     p.add_argument(
         "--dashboard", default="127.0.0.1:8080", metavar="HOST:PORT",
@@ -80,8 +87,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def ensure_database(
-    data_dir: Path, scenario: str, *, members: int, order: int, progress: bool
-) -> Path:
+    data_dir: Path, scenario: str, *, members: int, order: int, progress: bool,
+    executor: Executor | None = None,
+) -> Path:  # fmt: skip
     """The data folder's database, built from ``scenario`` if it is not there yet."""
     from swarm.flood.scenario import load_scenario
     from swarm.pce.build import build_database
@@ -90,7 +98,7 @@ def ensure_database(
     if not path.exists():
         build_database(
             load_scenario(scenario), path, members=members, holdout=10, order=order,
-            progress=progress,
+            progress=progress, executor=executor,
         )  # fmt: skip
     return path
 
@@ -188,12 +196,23 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     :data:`swarm.bus.config.ENV`), else the defaults; the bus's merge key by key
     over the ``--bus-config`` file.
     """
-    from ground_station.service import GroundConfig, GroundStation
-    from ground_station.store import SQLiteStore
     from swarm.bus.config import BusConfig
-    from swarm.bus.node import BusNode
+    from swarm.pce.cluster import ensemble_executor
 
     cfg = BusConfig.from_args(args.listen, args.connect, args.bus_config)
+    with contextlib.ExitStack() as stack:
+        executor = (
+            stack.enter_context(ensemble_executor(args.scheduler)) if args.scheduler else None
+        )
+        return _serve(args, cfg, executor)
+
+
+def _serve(args: argparse.Namespace, cfg: Any, executor: Executor | None) -> dict[str, Any]:
+    """:func:`run` with its bus settings and its executor (None: local threads)."""
+    from ground_station.service import GroundConfig, GroundStation
+    from ground_station.store import SQLiteStore
+    from swarm.bus.node import BusNode
+
     data = Path(args.data_dir)
     data.mkdir(parents=True, exist_ok=True)
     dash_cfg = dashboard_config(args, data)  # bad dashboard settings fail before the build
@@ -201,7 +220,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         Path(args.database)
         if args.database
         else ensure_database(
-            data, args.scenario, members=args.members, order=args.order, progress=not args.json
+            data,
+            args.scenario,
+            members=args.members,
+            order=args.order,
+            progress=not args.json,
+            executor=executor,
         )
     )
     if not db_path.exists():
@@ -228,6 +252,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                     calibration_seeds=args.calibration_seeds,
                 ),
                 scenario=load_scenario(args.scenario),
+                executor=executor,
             )
             ground.start()
             dash = None

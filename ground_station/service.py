@@ -46,6 +46,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import Executor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -167,6 +168,7 @@ class GroundStation:
         *,
         scenario: Any = None,
         clock: Callable[[], float] = time.time,
+        executor: Executor | None = None,
     ) -> None:
         self.cfg = cfg or GroundConfig()
         self.scenario = scenario
@@ -204,7 +206,7 @@ class GroundStation:
         if scenario is not None and self.cfg.estimator == "posterior":
             self.posterior = PosteriorEstimator(
                 scenario, self.db, calibration_seeds=self.cfg.calibration_seeds,
-                draft_m=self.cfg.draft_m, local_steps=self.cfg.local_steps,
+                draft_m=self.cfg.draft_m, local_steps=self.cfg.local_steps, executor=executor,
             )  # fmt: skip
 
     # ------------------------------------------------------------------ lifecycle

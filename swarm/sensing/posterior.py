@@ -43,6 +43,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -54,6 +55,8 @@ from swarm.pce.expansion import multi_indices
 from swarm.sensing.estimate import MembershipBounds, set_membership
 
 if TYPE_CHECKING:
+    from concurrent.futures import Executor
+
     from swarm.sensing.local import LocalSurrogate
 
 __all__ = [
@@ -302,19 +305,34 @@ class Reads:
         )
 
 
-def fields_function(scenario: Any, *, workers: int = 1) -> FieldsFn:
-    """``fields(points)``: the scenario's flood model (vx, vy, depth) at normalised points."""
+def _fields_at(
+    scenario: Any, mean: NDArray[np.float64], std: NDArray[np.float64], x: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """(vx, vy, depth) of the scenario's flood model at normalised point ``x``, (T, ny, nx, 3)."""
     from swarm.pce.build import run_member
 
+    r = run_member(scenario, mean + std * x)
+    return np.stack([r["vx"], r["vy"], r["depth"]], axis=-1)
+
+
+def fields_function(
+    scenario: Any, *, workers: int = 1, executor: Executor | None = None
+) -> FieldsFn:
+    """``fields(points)``: the scenario's flood model (vx, vy, depth) at normalised points.
+
+    The points run on ``executor`` when given (e.g. a Dask cluster's,
+    :func:`swarm.pce.cluster.ensemble_executor`; each point is a pure function of
+    the scenario, so the result is the same to the bit on any), else on
+    ``workers`` local threads (the model releases the GIL).
+    """
     mean = np.array([p.mean for p in scenario.priors])
     std = np.array([p.std for p in scenario.priors])
-
-    def one(x: NDArray[np.float64]) -> NDArray[np.float64]:
-        r = run_member(scenario, mean + std * x)
-        return np.stack([r["vx"], r["vy"], r["depth"]], axis=-1)
+    one = partial(_fields_at, scenario, mean, std)
 
     def fields(points: NDArray[np.float64]) -> NDArray[np.float64]:
-        pts = list(np.atleast_2d(points))
+        pts = [np.array(p, dtype=np.float64) for p in np.atleast_2d(points)]
+        if executor is not None:
+            return np.stack(list(executor.map(one, pts)))
         if workers <= 1 or len(pts) == 1:
             return np.stack([one(p) for p in pts])
         from concurrent.futures import ThreadPoolExecutor

@@ -78,9 +78,9 @@ class Cluster:
                 p.wait()
 
 
-@pytest.fixture
-def cluster(tmp_path: Path) -> Iterator[Cluster]:
-    c = Cluster(tmp_path, workers=2)
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cluster]:
+    c = Cluster(tmp_path_factory.mktemp("cluster"), workers=2)
     try:
         yield c
     finally:
@@ -131,6 +131,8 @@ def test_a_worker_killed_mid_ensemble_is_retried(cluster: Cluster) -> None:
         t.join(timeout=120)
     assert not t.is_alive()
     np.testing.assert_array_equal(done["out"]["y"], params**2)
+    cluster.workers[0] = cluster.add_worker(2)  # two workers again for the next test
+    cluster.wait_for(2)
 
 
 def test_bad_scheduler_addresses_are_one_line(tmp_path: Path) -> None:
@@ -151,3 +153,41 @@ def test_bad_scheduler_addresses_are_one_line(tmp_path: Path) -> None:
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert res.returncode == 2 and "exclude each other" in res.stderr
+
+
+def _task_prefixes(address: str) -> set[str]:
+    from distributed import Client
+
+    with Client(address, timeout="30s") as c:
+        return set(c.run_on_scheduler(lambda dask_scheduler: list(dask_scheduler.task_prefixes)))
+
+
+@pytest.mark.slow
+def test_a_refit_on_the_cluster_is_the_local_one(cluster: Cluster) -> None:
+    from swarm.flood.scenario import load_scenario
+    from swarm.pce.cluster import ensemble_executor
+    from swarm.sensing.posterior import fields_function
+
+    scenario = load_scenario("canyon")
+    points = np.array([[0.0, 0.0, 0.0, 0.0], [0.5, -0.5, 0.2, 1.0], [-1.0, 0.3, 0.0, -0.2]])
+    local = fields_function(scenario, workers=2)(points)
+    with ensemble_executor(cluster.address) as ex:
+        remote = fields_function(scenario, executor=ex)(points)
+    assert remote.shape == local.shape and remote.dtype == local.dtype
+    assert np.array_equal(remote, local)
+    assert "fields_at" in _task_prefixes(cluster.address)  # Dask strips the underscore
+
+
+@pytest.mark.slow
+def test_the_ground_builds_and_calibrates_on_the_cluster(cluster: Cluster, tmp_path: Path) -> None:
+    res = subprocess.run(
+        [sys.executable, "-m", "swarm.cli", "ground", "--mission", "m1", "--listen",
+         "tcp/127.0.0.1:0", "--data-dir", str(tmp_path / "g"), "--members", "8", "--order", "1",
+         "--calibration-seeds", "2", "--dashboard", "off", "--duration", "2", "--json",
+         "--scheduler", cluster.address],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert json.loads(res.stdout.strip().splitlines()[-1])["estimate_version"] >= 1
+    # the ensemble's members and the calibration's model runs were the cluster's tasks
+    assert {"run_member", "fields_at"} <= _task_prefixes(cluster.address)

@@ -111,6 +111,33 @@ def test_content_hash_is_deterministic(tmp_path: Path) -> None:
     assert write_database(tmp_path / "a.h5", _db()) == write_database(tmp_path / "b.h5", _db())
 
 
+def test_data_hash_is_the_numbers_without_the_creation_time(tmp_path: Path) -> None:
+    replace = dataclasses.replace
+    a = write_database(tmp_path / "a.h5", _db())
+    b = write_database(tmp_path / "b.h5", replace(_db(), created="2027-01-01T00:00:00+00:00"))
+    assert a != b  # the content hash covers when it was made
+    da, db_ = (dbmod.database_data_sha256(tmp_path / n) for n in ("a.h5", "b.h5"))
+    assert da == db_ and len(da) == 64 and da != a
+    assert read_database(tmp_path / "a.h5").data_sha256 == da
+    coef = dict(_db().coef)
+    coef["vx"] = coef["vx"] + 1e-3  # other numbers: another data hash
+    write_database(tmp_path / "c.h5", replace(_db(), coef=coef))
+    assert dbmod.database_data_sha256(tmp_path / "c.h5") != da
+
+
+def test_a_data_hash_that_does_not_match_is_refused(
+    written: tuple[Path, CoefficientDatabase, str],
+) -> None:
+    path, _, _ = written
+    with h5py.File(path, "r+") as f:  # a consistent content hash over a wrong data hash
+        f.attrs["data_sha256"] = "0" * 64
+        del f.attrs["content_sha256"]
+    with h5py.File(path, "r+") as f:
+        f.attrs["content_sha256"] = dbmod._load(f, str(path)).digest
+    with pytest.raises(DatabaseError, match="data hash mismatch"):
+        read_database(path)
+
+
 def test_one_step_is_one_compressed_chunk(written: tuple[Path, CoefficientDatabase, str]) -> None:
     path, db, _ = written
     with h5py.File(path, "r") as f:
