@@ -389,7 +389,8 @@ def bundled_scenarios() -> dict[str, Path]:
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
-    """A bundled scenario by name (``canyon``, ``bigtujunga``) or a TOML file.
+    """A bundled scenario by name (``canyon``, ``bigtujunga``, ``bigtujunga-catchment``) or a
+    TOML file.
 
     Raises
     ------

@@ -366,7 +366,7 @@ EXIT_CODES = {
     "SwarmError": 1, "InputError": 2, "MapError": 2, "CostMapError": 2, "GeodesicError": 1,
     "RoutingError": 1, "InfeasibleError": 1, "BusError": 1, "BusConfigError": 2,
     "KeyExprError": 2, "MessageError": 2, "DecodeError": 1, "KeysError": 2, "PCEError": 1,
-    "DatabaseError": 1, "DatabaseFileError": 2, "WorldError": 1, "SimError": 1,
+    "DatabaseError": 1, "DatabaseFileError": 2, "WorldError": 1, "SimError": 1, "ClusterError": 1,
     "AgentConfigError": 2, "ReportError": 2, "ReadRefused": 1, "OutboxError": 1,
     "OutboxFileError": 2, "VehicleError": 1, "VehicleLinkError": 1, "MissionRejected": 1,
     "StoreError": 1, "ClaimError": 2, "StoreFileError": 2, "ExportError": 1,

@@ -55,6 +55,10 @@ def test_bundled_scenarios_load() -> None:
     assert b.terrain.shape == (200, 200) and b.terrain.dx == pytest.approx(30.0)
     assert b.terrain.crs == "EPSG:32611"
     assert 300 < b.terrain.z.min() < b.terrain.z.max() < 1000
+    full = load_scenario("bigtujunga-catchment")  # the whole tile (SOURCE.md: 315 ... 2295 m)
+    assert full.terrain.shape == (643, 1197) and full.terrain.crs == "EPSG:32611"
+    assert full.terrain.z.min() == 315 and full.terrain.z.max() == 2295
+    assert full.duration_s == 3600.0 and full.sensing_start_s == 1800.0
 
 
 def test_user_file_with_zones_and_parameters(tmp_path: Path) -> None:
@@ -96,7 +100,7 @@ def test_every_parameter_has_its_units() -> None:
     assert set(PARAMETER_UNITS) == set(PARAMETERS)
     for name, (unit, _, accepted) in PARAMETER_UNITS.items():
         assert accepted[unit] == 1.0, name  # the model's own unit is accepted as it is
-    for name in ("canyon", "bigtujunga"):  # the bundled files use the model's units
+    for name in bundled_scenarios():  # the bundled files use the model's units
         for prior in load_scenario(name).priors:
             assert prior.unit == PARAMETER_UNITS[prior.name][0]
 
