@@ -169,6 +169,10 @@ def _build_parser() -> argparse.ArgumentParser:
         metavar="tcp://HOST:PORT",
         help="run members on the workers of this Dask scheduler (pip install 'floodswarm[cluster]')",
     )
+    ens.add_argument(
+        "--scheduler-timeout", type=float, default=10.0, metavar="S",
+        help="seconds to wait for the scheduler to answer (and 6x that for a first worker)",
+    )  # fmt: skip
 
     exp_ = ground_sub.add_parser(
         "export", help="the store's estimate and events as NetCDF (CF), COG and GeoPackage"

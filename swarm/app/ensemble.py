@@ -26,10 +26,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     scenario = load_scenario(args.scenario)
     if args.processes < 0:
         raise InputError(f"--processes must be >= 0, got {args.processes}")
+    if not args.scheduler_timeout > 0:
+        raise InputError(f"--scheduler-timeout must be > 0, got {args.scheduler_timeout}")
     with ensemble_executor(
         args.scheduler,
         processes=args.processes,
         threads=max(1, min(os.cpu_count() or 1, args.members)),
+        timeout_s=args.scheduler_timeout,
+        workers_timeout_s=6 * args.scheduler_timeout,
     ) as executor:
         rep = build_database(
             scenario,

@@ -138,11 +138,11 @@ def test_a_worker_killed_mid_ensemble_is_retried(cluster: Cluster) -> None:
 def test_bad_scheduler_addresses_are_one_line(tmp_path: Path) -> None:
     for address, code, text in [
         ("localhost:8786", 2, "expected a Dask scheduler address such as tcp://HOST:8786"),
-        ("tcp://127.0.0.1:9", 1, "no Dask scheduler answered at tcp://127.0.0.1:9"),
+        ("tcp://127.0.0.1:9", 1, "no Dask scheduler answered at tcp://127.0.0.1:9 within 2 s"),
     ]:
         res = subprocess.run(
             [sys.executable, "-m", "swarm.cli", "ground", "ensemble", "--members", "6",
-             "--out", str(tmp_path / "x.h5"), "--scheduler", address],
+             "--out", str(tmp_path / "x.h5"), "--scheduler", address, "--scheduler-timeout", "2"],
             capture_output=True, text=True, timeout=120,
         )  # fmt: skip
         assert res.returncode == code, res.stderr
