@@ -104,7 +104,7 @@ import hashlib
 import json
 import os
 import tempfile
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -285,8 +285,9 @@ def _str_array(values: Iterable[str]) -> np.ndarray[Any, Any]:
     return np.array(list(values), dtype=h5py.string_dtype("utf-8"))
 
 
-def _write(f: h5py.File, db: CoefficientDatabase) -> None:
-    f.attrs["format"] = FORMAT
+def _write_header(f: h5py.File, fmt: str, db: Any) -> None:
+    """The root attributes, grid, times and parameters (a dense or a reduced database)."""
+    f.attrs["format"] = fmt
     f.attrs["schema_version"] = np.int64(SCHEMA_VERSION)
     f.attrs["order"] = np.int64(db.order)
     f.attrs["members"] = np.int64(db.members)
@@ -306,6 +307,19 @@ def _write(f: h5py.File, db: CoefficientDatabase) -> None:
     p.attrs["units"] = _str_array(q.unit for q in db.priors)
     p.attrs["means"] = np.array([q.mean for q in db.priors], dtype=np.float64)
     p.attrs["stds"] = np.array([q.std for q in db.priors], dtype=np.float64)
+
+
+def _write_holdout(vg: h5py.Group, ho: HoldoutError | None) -> None:
+    if ho is not None:
+        vg.attrs["holdout_rel_error"] = np.float64(ho.overall)
+        vg.create_dataset("holdout_rel_error_per_step", data=ho.per_step)
+        if ho.masked_overall is not None and ho.masked_per_step is not None:
+            vg.attrs["holdout_masked_rel_error"] = np.float64(ho.masked_overall)
+            vg.create_dataset("holdout_masked_rel_error_per_step", data=ho.masked_per_step)
+
+
+def _write(f: h5py.File, db: CoefficientDatabase) -> None:
+    _write_header(f, FORMAT, db)
     pce = f.create_group("pce")
     pce.create_dataset("indices", data=db.indices)
     p1 = db.indices.shape[0]
@@ -321,13 +335,7 @@ def _write(f: h5py.File, db: CoefficientDatabase) -> None:
             shuffle=True,
             fletcher32=True,
         )
-        ho = db.holdout.get(var)
-        if ho is not None:
-            vg.attrs["holdout_rel_error"] = np.float64(ho.overall)
-            vg.create_dataset("holdout_rel_error_per_step", data=ho.per_step)
-            if ho.masked_overall is not None and ho.masked_per_step is not None:
-                vg.attrs["holdout_masked_rel_error"] = np.float64(ho.masked_overall)
-                vg.create_dataset("holdout_masked_rel_error_per_step", data=ho.masked_per_step)
+        _write_holdout(vg, db.holdout.get(var))
         em = db.error_maps.get(var)
         if em is not None:
             vg.create_dataset(
@@ -416,6 +424,16 @@ def write_database(path: str | os.PathLike[str], db: CoefficientDatabase) -> str
     """
     if not isinstance(db, CoefficientDatabase):
         raise InputError(f"db: expected CoefficientDatabase, got {type(db).__name__}")
+
+    def write(f: h5py.File) -> None:
+        _write(f, db)
+        _write_cf(f, db)
+
+    return _write_atomic(path, write)
+
+
+def _write_atomic(path: str | os.PathLike[str], write: Callable[[h5py.File], None]) -> str:
+    """``write`` into a temporary file, hash it (data, then content), move it over ``path``."""
     dest = Path(path)
     if not dest.parent.is_dir():
         raise InputError(f"path: directory {str(dest.parent)!r} does not exist")
@@ -423,8 +441,7 @@ def write_database(path: str | os.PathLike[str], db: CoefficientDatabase) -> str
     os.close(fd)
     try:
         with h5py.File(tmp, "w") as f:
-            _write(f, db)
-            _write_cf(f, db)
+            write(f)
         with h5py.File(tmp, "r+") as f:
             f.attrs[_DATA_HASH_ATTR] = _load(f, tmp).data_digest
             digest = _load(f, tmp).digest
@@ -465,11 +482,11 @@ def _reading(path: str | os.PathLike[str]) -> Iterator[tuple[h5py.File, str]]:
         ) from exc
 
 
-def _check_schema(f: h5py.File, where: str) -> None:
+def _check_schema(f: h5py.File, where: str, expected: str = FORMAT) -> None:
     fmt = _plain(f.attrs.get("format"))
-    if fmt != FORMAT:
+    if fmt != expected:
         raise DatabaseError(
-            f"{where}: not a coefficient database (format {fmt!r}, expected {FORMAT!r})"
+            f"{where}: not a coefficient database (format {fmt!r}, expected {expected!r})"
         )
     version = _plain(f.attrs.get("schema_version"))
     if version != SCHEMA_VERSION:
@@ -478,22 +495,27 @@ def _check_schema(f: h5py.File, where: str) -> None:
         )
 
 
-def _parse(loaded: _Loaded, where: str) -> CoefficientDatabase:
-    ds, at = loaded.datasets, loaded.attrs
+class _Parts:
+    """Typed access to a loaded file's datasets and attributes (DatabaseError when missing)."""
 
-    def dataset(path: str) -> np.ndarray[Any, Any]:
-        if path not in ds:
-            raise DatabaseError(f"{where}: missing dataset {path}")
-        return ds[path]
+    def __init__(self, loaded: _Loaded, where: str) -> None:
+        self.ds, self.at, self.where = loaded.datasets, loaded.attrs, where
 
-    def attr(obj: str, name: str) -> Any:
-        if obj not in at:
-            raise DatabaseError(f"{where}: missing group {obj}")
-        if name not in at[obj]:
-            raise DatabaseError(f"{where}: missing attribute {name!r} of {obj}")
-        return _plain(at[obj][name])
+    def dataset(self, path: str) -> np.ndarray[Any, Any]:
+        if path not in self.ds:
+            raise DatabaseError(f"{self.where}: missing dataset {path}")
+        return self.ds[path]
 
-    try:
+    def attr(self, obj: str, name: str) -> Any:
+        if obj not in self.at:
+            raise DatabaseError(f"{self.where}: missing group {obj}")
+        if name not in self.at[obj]:
+            raise DatabaseError(f"{self.where}: missing attribute {name!r} of {obj}")
+        return _plain(self.at[obj][name])
+
+    def header(self) -> tuple[GridInfo, tuple[Prior, ...]]:
+        """The grid and the priors (:func:`_write_header`)."""
+        attr = self.attr
         grid = GridInfo(
             ny=attr("/grid", "ny"),
             nx=attr("/grid", "nx"),
@@ -505,11 +527,38 @@ def _parse(loaded: _Loaded, where: str) -> CoefficientDatabase:
         names, units = attr("/params", "names"), attr("/params", "units")
         means, stds = attr("/params", "means"), attr("/params", "stds")
         if not (len(names) == len(units) == len(means) == len(stds)):
-            raise DatabaseError(f"{where}: /params names, units, means, stds differ in length")
+            raise DatabaseError(f"{self.where}: /params names, units, means, stds differ in length")
         priors = tuple(
             Prior(name=n, mean=m, std=s, unit=u)
             for n, m, s, u in zip(names, means, stds, units, strict=True)
         )
+        return grid, priors
+
+    def holdout(self, group: str) -> HoldoutError | None:
+        """The hold-out error of a variable's group (:func:`_write_holdout`), if it has one."""
+        if "holdout_rel_error" not in self.at[group]:
+            return None
+        masked = "holdout_masked_rel_error" in self.at[group]
+        return HoldoutError(
+            overall=self.attr(group, "holdout_rel_error"),
+            per_step=self.dataset(f"{group}/holdout_rel_error_per_step"),
+            masked_overall=self.attr(group, "holdout_masked_rel_error") if masked else None,
+            masked_per_step=(
+                self.dataset(f"{group}/holdout_masked_rel_error_per_step") if masked else None
+            ),
+        )
+
+    def hashes(self) -> tuple[str, str]:
+        """The stored content and data hashes ("" where absent)."""
+        root = self.at["/"]
+        return str(_plain(root.get(_HASH_ATTR, ""))), str(_plain(root.get(_DATA_HASH_ATTR, "")))
+
+
+def _parse(loaded: _Loaded, where: str) -> CoefficientDatabase:
+    parts = _Parts(loaded, where)
+    ds, at, dataset, attr = parts.ds, parts.at, parts.dataset, parts.attr
+    try:
+        grid, priors = parts.header()
         coef: dict[str, Any] = {}
         maps: dict[str, Any] = {}
         holdout: dict[str, HoldoutError] = {}
@@ -527,16 +576,9 @@ def _parse(loaded: _Loaded, where: str) -> CoefficientDatabase:
             coef[var] = c
             if f"{group}/holdout_rms_error" in ds:
                 maps[var] = ds[f"{group}/holdout_rms_error"]
-            if "holdout_rel_error" in at[group]:
-                masked = "holdout_masked_rel_error" in at[group]
-                holdout[var] = HoldoutError(
-                    overall=attr(group, "holdout_rel_error"),
-                    per_step=dataset(f"{group}/holdout_rel_error_per_step"),
-                    masked_overall=attr(group, "holdout_masked_rel_error") if masked else None,
-                    masked_per_step=(
-                        dataset(f"{group}/holdout_masked_rel_error_per_step") if masked else None
-                    ),
-                )
+            ho = parts.holdout(group)
+            if ho is not None:
+                holdout[var] = ho
         return CoefficientDatabase(
             grid=grid,
             times_s=dataset("/times_s"),
@@ -548,8 +590,8 @@ def _parse(loaded: _Loaded, where: str) -> CoefficientDatabase:
             holdout=holdout,
             created=attr("/", "created"),
             software_version=attr("/", "software_version"),
-            content_sha256=str(_plain(at["/"].get(_HASH_ATTR, ""))),
-            data_sha256=str(_plain(at["/"].get(_DATA_HASH_ATTR, ""))),
+            content_sha256=parts.hashes()[0],
+            data_sha256=parts.hashes()[1],
             error_maps=maps,
         )
     except InputError as exc:
@@ -585,19 +627,24 @@ def read_database(path: str | os.PathLike[str], *, verify: bool = True) -> Coeff
         _check_schema(f, where)
         loaded = _load(f, where)
     if verify:
-        stored = _plain(loaded.attrs["/"].get(_HASH_ATTR))
-        if not isinstance(stored, str) or not stored:
-            raise DatabaseFileError(f"{where}: no {_HASH_ATTR} attribute")
-        if stored != loaded.digest:
-            raise DatabaseFileError(
-                f"{where}: content hash mismatch: stored {stored}, computed {loaded.digest}"
-            )
-        data = _plain(loaded.attrs["/"].get(_DATA_HASH_ATTR))
-        if data is not None and data != loaded.data_digest:
-            raise DatabaseFileError(
-                f"{where}: data hash mismatch: stored {data}, computed {loaded.data_digest}"
-            )
+        _check_hashes(loaded, where)
     return _parse(loaded, where)
+
+
+def _check_hashes(loaded: _Loaded, where: str) -> None:
+    """DatabaseFileError unless the stored hashes are those of what was read."""
+    stored = _plain(loaded.attrs["/"].get(_HASH_ATTR))
+    if not isinstance(stored, str) or not stored:
+        raise DatabaseFileError(f"{where}: no {_HASH_ATTR} attribute")
+    if stored != loaded.digest:
+        raise DatabaseFileError(
+            f"{where}: content hash mismatch: stored {stored}, computed {loaded.digest}"
+        )
+    data = _plain(loaded.attrs["/"].get(_DATA_HASH_ATTR))
+    if data is not None and data != loaded.data_digest:
+        raise DatabaseFileError(
+            f"{where}: data hash mismatch: stored {data}, computed {loaded.data_digest}"
+        )
 
 
 def database_data_sha256(path: str | os.PathLike[str]) -> str:
