@@ -62,35 +62,10 @@ written and read back compares equal, field by field.
 
 Two hashes
 ----------
-``content_sha256`` (root attribute) proves the *contents*: it is the SHA-256 of
-a canonical serialisation, independent of HDF5's byte layout (compression,
-chunk placement, library version). Every object -- the root group and every
-group and dataset below it, in ascending order of absolute path compared as
-UTF-8 bytes -- contributes records ``tag + len(payload) (8 bytes, big-endian) +
-payload``::
-
-    b"P" path (UTF-8)
-    b"G" b""                                     for a group, or, for a dataset:
-    b"D" numpy dtype string, little-endian (e.g. "<f4"); "str" for strings
-    b"S" canonical JSON of the shape (e.g. "[3,5,4,6]")
-    b"B" the data in C order, little-endian (strings: canonical JSON of the list)
-    then per attribute, in ascending order of name (UTF-8 bytes), except the
-    root's content_sha256 itself:
-    b"A" name (UTF-8)
-    b"V" canonical JSON of the value
-
-Canonical JSON is ``json.dumps(v, sort_keys=True, separators=(",", ":"),
-ensure_ascii=False, allow_nan=True)`` of the value as Python scalars or nested
-lists (arrays via ``tolist()``, bytes decoded as UTF-8), so floats are written
-in Python's shortest round-trip form and NaN as ``NaN``. An HDF5 object reference
-(the dimension scales' ``DIMENSION_LIST`` and ``REFERENCE_LIST``) counts as the
-absolute path of the object it points to (``null`` for one no longer linked), so
-the hash says which scale is attached to which dimension, not where HDF5 put it.
-
-``data_sha256`` (root attribute) is the SHA-256 of the same records without the
-root's ``created`` (and without either hash): two builds of the same numbers,
-on any executor or day, have the same ``data_sha256``; their ``content_sha256``
-differs by the creation time. :func:`read_database` checks both.
+``content_sha256`` and ``data_sha256`` (root attributes) prove the contents,
+whatever HDF5's byte layout; the second leaves out the creation time, so two
+builds of the same numbers share it (:mod:`swarm.pce.h5hash` defines both).
+:func:`read_database` checks both.
 
 The *file* hash of :func:`file_sha256` is the SHA-256 of the raw file bytes. It
 protects a transfer: :func:`database_bytes_chunks` splits the file for the
@@ -101,12 +76,10 @@ network and :func:`assemble_chunks` checks the reassembled bytes against it;
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import tempfile
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -126,6 +99,15 @@ from swarm.pce.coefficients import (
 from swarm.pce.errors import DatabaseError, DatabaseFileError
 from swarm.pce.expansion import HoldoutError
 from swarm.pce.grid import GridInfo
+from swarm.pce.h5hash import (
+    DATA_HASH_ATTR,
+    HASH_ATTR,
+    LOW_LEVEL_ERRORS,
+    Loaded,
+    check_hashes,
+    load,
+    plain,
+)
 from swarm.pce.sampling import Prior
 
 __all__ = [
@@ -153,129 +135,7 @@ SCHEMA_VERSION = 1
 FORMAT = "floodswarm-pce-coefficients"
 
 _GZIP_LEVEL = 4
-_HASH_ATTR = "content_sha256"
-_DATA_HASH_ATTR = "data_sha256"
-#: root attributes that say when and how a file was made, not what it holds
-_PROVENANCE_ATTRS = frozenset({_HASH_ATTR, _DATA_HASH_ATTR, "created"})
 _READ_BLOCK = 1 << 20
-#: Errors of h5py / HDF5 on damaged files, turned into DatabaseError when reading.
-_LOW_LEVEL_ERRORS = (OSError, ValueError, LookupError, TypeError, RuntimeError)
-
-
-# ----------------------------------------------------------------------------- hashing
-
-
-def _plain(value: Any) -> Any:
-    """An attribute value as JSON-ready Python scalars / nested lists."""
-    if isinstance(value, np.ndarray):
-        return [_plain(v) for v in value.tolist()] if value.ndim else _plain(value.item())
-    if isinstance(value, np.generic):
-        return _plain(value.item())
-    if isinstance(value, bytes):
-        return value.decode("utf-8")
-    if isinstance(value, list | tuple):
-        return [_plain(v) for v in value]
-    return value
-
-
-def _resolved(f: h5py.File, value: Any) -> Any:
-    """An attribute value with every HDF5 object reference replaced by the absolute path of
-    the object it points to (None for one no longer linked): the dimension scales'
-    ``DIMENSION_LIST`` and ``REFERENCE_LIST``, hashed as what they attach, not as addresses."""
-    if isinstance(value, h5py.Reference):
-        return f[value].name if value else None
-    if isinstance(value, np.ndarray) and value.dtype.kind in "OV":
-        return [_resolved(f, v) for v in value.tolist()]
-    if isinstance(value, np.void):
-        return [_resolved(f, v) for v in value.tolist()]
-    if isinstance(value, list | tuple):
-        return [_resolved(f, v) for v in value]
-    return value
-
-
-def _canonical_json(value: Any) -> bytes:
-    return json.dumps(
-        _plain(value), sort_keys=True, separators=(",", ":"), ensure_ascii=False, allow_nan=True
-    ).encode("utf-8")
-
-
-def _record(h: Any, tag: bytes, payload: bytes | np.ndarray[Any, Any]) -> None:
-    """Feed ``tag + len(payload) (8 bytes, big-endian) + payload``; arrays as raw uint8."""
-    h.update(tag)
-    size = payload.nbytes if isinstance(payload, np.ndarray) else len(payload)
-    h.update(size.to_bytes(8, "big"))
-    h.update(payload)
-
-
-class _Tee:
-    """Feeds every update to several hashes."""
-
-    def __init__(self, *hashes: Any) -> None:
-        self.hashes = hashes
-
-    def update(self, b: Any) -> None:
-        for h in self.hashes:
-            h.update(b)
-
-
-@dataclass
-class _Loaded:
-    """Every object of a file: datasets' arrays and every object's attributes."""
-
-    datasets: dict[str, np.ndarray[Any, Any]]
-    attrs: dict[str, dict[str, Any]]
-    digest: str
-    data_digest: str
-
-
-def _objects(f: h5py.File) -> list[tuple[str, h5py.Group | h5py.Dataset]]:
-    found: list[tuple[str, h5py.Group | h5py.Dataset]] = [("/", f)]
-
-    def visit(name: str, obj: Any) -> None:
-        if isinstance(obj, h5py.Group | h5py.Dataset):
-            found.append(("/" + name, obj))
-
-    f.visititems(visit)
-    found.sort(key=lambda t: t[0].encode("utf-8"))
-    return found
-
-
-def _load(f: h5py.File, where: str) -> _Loaded:
-    """Read every object of ``f`` and compute the content hash (module docstring)."""
-    h, hd = hashlib.sha256(), hashlib.sha256()  # the content, and the data (docstring)
-    both = _Tee(h, hd)
-    datasets: dict[str, np.ndarray[Any, Any]] = {}
-    attrs: dict[str, dict[str, Any]] = {}
-    for path, obj in _objects(f):
-        try:
-            _record(both, b"P", path.encode("utf-8"))
-            if isinstance(obj, h5py.Dataset):
-                arr = np.asarray(obj[()])
-                datasets[path] = arr
-                text = arr.dtype.kind in "OSU"
-                dtype = b"str" if text else arr.dtype.newbyteorder("<").str.encode("ascii")
-                _record(both, b"D", dtype)
-                _record(both, b"S", _canonical_json(list(arr.shape)))
-                if text:
-                    _record(both, b"B", _canonical_json(arr))
-                else:
-                    data = np.ascontiguousarray(arr, dtype=arr.dtype.newbyteorder("<"))
-                    _record(both, b"B", data.reshape(-1).view(np.uint8))
-            else:
-                _record(both, b"G", b"")
-            a: dict[str, Any] = {}
-            for name in sorted(obj.attrs.keys(), key=lambda s: s.encode("utf-8")):
-                value = obj.attrs[name]
-                a[name] = value
-                if path == "/" and name == _HASH_ATTR:
-                    continue
-                target = h if path == "/" and name in _PROVENANCE_ATTRS else both
-                _record(target, b"A", name.encode("utf-8"))
-                _record(target, b"V", _canonical_json(_resolved(f, value)))
-            attrs[path] = a
-        except _LOW_LEVEL_ERRORS as exc:
-            raise DatabaseError(f"{where}: cannot read {path}: {exc}") from exc
-    return _Loaded(datasets=datasets, attrs=attrs, digest=h.hexdigest(), data_digest=hd.hexdigest())
 
 
 # ----------------------------------------------------------------------------- writing
@@ -443,9 +303,9 @@ def _write_atomic(path: str | os.PathLike[str], write: Callable[[h5py.File], Non
         with h5py.File(tmp, "w") as f:
             write(f)
         with h5py.File(tmp, "r+") as f:
-            f.attrs[_DATA_HASH_ATTR] = _load(f, tmp).data_digest
-            digest = _load(f, tmp).digest
-            f.attrs[_HASH_ATTR] = digest
+            f.attrs[DATA_HASH_ATTR] = load(f, tmp).data_digest
+            digest = load(f, tmp).digest
+            f.attrs[HASH_ATTR] = digest
         _fsync(tmp)
         os.replace(tmp, dest)
     except BaseException:
@@ -476,19 +336,19 @@ def _reading(path: str | os.PathLike[str]) -> Iterator[tuple[h5py.File, str]]:
         raise
     except DatabaseError as exc:  # what the readers found wrong in the file: a bad file
         raise DatabaseFileError(str(exc)) from exc.__cause__
-    except _LOW_LEVEL_ERRORS as exc:
+    except LOW_LEVEL_ERRORS as exc:
         raise DatabaseFileError(
             f"{where}: unreadable contents: {type(exc).__name__}: {exc}"
         ) from exc
 
 
 def _check_schema(f: h5py.File, where: str, expected: str = FORMAT) -> None:
-    fmt = _plain(f.attrs.get("format"))
+    fmt = plain(f.attrs.get("format"))
     if fmt != expected:
         raise DatabaseError(
             f"{where}: not a coefficient database (format {fmt!r}, expected {expected!r})"
         )
-    version = _plain(f.attrs.get("schema_version"))
+    version = plain(f.attrs.get("schema_version"))
     if version != SCHEMA_VERSION:
         raise DatabaseError(
             f"{where}: schema version {version!r}; this reader supports {SCHEMA_VERSION}"
@@ -498,7 +358,7 @@ def _check_schema(f: h5py.File, where: str, expected: str = FORMAT) -> None:
 class _Parts:
     """Typed access to a loaded file's datasets and attributes (DatabaseError when missing)."""
 
-    def __init__(self, loaded: _Loaded, where: str) -> None:
+    def __init__(self, loaded: Loaded, where: str) -> None:
         self.ds, self.at, self.where = loaded.datasets, loaded.attrs, where
 
     def dataset(self, path: str) -> np.ndarray[Any, Any]:
@@ -511,7 +371,7 @@ class _Parts:
             raise DatabaseError(f"{self.where}: missing group {obj}")
         if name not in self.at[obj]:
             raise DatabaseError(f"{self.where}: missing attribute {name!r} of {obj}")
-        return _plain(self.at[obj][name])
+        return plain(self.at[obj][name])
 
     def header(self) -> tuple[GridInfo, tuple[Prior, ...]]:
         """The grid and the priors (:func:`_write_header`)."""
@@ -551,10 +411,10 @@ class _Parts:
     def hashes(self) -> tuple[str, str]:
         """The stored content and data hashes ("" where absent)."""
         root = self.at["/"]
-        return str(_plain(root.get(_HASH_ATTR, ""))), str(_plain(root.get(_DATA_HASH_ATTR, "")))
+        return str(plain(root.get(HASH_ATTR, ""))), str(plain(root.get(DATA_HASH_ATTR, "")))
 
 
-def _parse(loaded: _Loaded, where: str) -> CoefficientDatabase:
+def _parse(loaded: Loaded, where: str) -> CoefficientDatabase:
     parts = _Parts(loaded, where)
     ds, at, dataset, attr = parts.ds, parts.at, parts.dataset, parts.attr
     try:
@@ -625,32 +485,16 @@ def read_database(path: str | os.PathLike[str], *, verify: bool = True) -> Coeff
     """
     with _reading(path) as (f, where):
         _check_schema(f, where)
-        loaded = _load(f, where)
+        loaded = load(f, where)
     if verify:
-        _check_hashes(loaded, where)
+        check_hashes(loaded, where)
     return _parse(loaded, where)
-
-
-def _check_hashes(loaded: _Loaded, where: str) -> None:
-    """DatabaseFileError unless the stored hashes are those of what was read."""
-    stored = _plain(loaded.attrs["/"].get(_HASH_ATTR))
-    if not isinstance(stored, str) or not stored:
-        raise DatabaseFileError(f"{where}: no {_HASH_ATTR} attribute")
-    if stored != loaded.digest:
-        raise DatabaseFileError(
-            f"{where}: content hash mismatch: stored {stored}, computed {loaded.digest}"
-        )
-    data = _plain(loaded.attrs["/"].get(_DATA_HASH_ATTR))
-    if data is not None and data != loaded.data_digest:
-        raise DatabaseFileError(
-            f"{where}: data hash mismatch: stored {data}, computed {loaded.data_digest}"
-        )
 
 
 def database_data_sha256(path: str | os.PathLike[str]) -> str:
     """The stored ``data_sha256`` of a database (unverified; "" in a file without one)."""
     with _reading(path) as (f, _where):
-        return str(_plain(f.attrs.get(_DATA_HASH_ATTR, "")))
+        return str(plain(f.attrs.get(DATA_HASH_ATTR, "")))
 
 
 def verify_database(path: str | os.PathLike[str]) -> str:

@@ -23,6 +23,7 @@ from swarm.pce import (
     database_bytes_chunks,
     file_sha256,
     fit_pce,
+    h5hash,
     holdout_error,
     multi_indices,
     read_coefficient_step,
@@ -133,7 +134,7 @@ def test_a_data_hash_that_does_not_match_is_refused(
         f.attrs["data_sha256"] = "0" * 64
         del f.attrs["content_sha256"]
     with h5py.File(path, "r+") as f:
-        f.attrs["content_sha256"] = dbmod._load(f, str(path)).digest
+        f.attrs["content_sha256"] = h5hash.load(f, str(path)).digest
     with pytest.raises(DatabaseError, match="data hash mismatch"):
         read_database(path)
 
