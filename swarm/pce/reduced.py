@@ -8,9 +8,10 @@ the coefficients of the *drifter water* only (a cell at a step where some member
 reaches the draft), quantised to a fixed step per variable (``quanta``: 1 mm/s
 and 1 mm by default, i.e. each coefficient within half a millimetre of the
 dense one), and stores them as integers that HDF5's shuffle and gzip compress
-well. On the Big Tujunga crop (docs/scale.md, the design study) this keeps 6.4 %
-of the cells and steps and is 89 to 129 times smaller than the dense float32,
-for at most 0.10 points more hold-out error on the drifter water.
+well. On the Big Tujunga crop the design study (docs/scale.md) kept 6.4 % of the
+cells and steps, 89 to 129 times smaller than the dense float32 (compressed there
+with Zstandard, not this file's gzip), for at most 0.10 points more hold-out
+error on the drifter water.
 
 Layout (HDF5, format ``floodswarm-pce-reduced``, schema 1; the root, ``grid``,
 ``times_s`` and ``params`` as in the dense file, with its two hashes)::
