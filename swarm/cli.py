@@ -148,31 +148,9 @@ def _build_parser() -> argparse.ArgumentParser:
     ens = ground_sub.add_parser(
         "ensemble", help="flood ensemble + PCE fit + hold-out check -> coefficient database"
     )
-    ens.add_argument(
-        "--scenario", default="canyon", help="bundled name (canyon, bigtujunga) or TOML file"
-    )
-    ens.add_argument("--members", type=int, default=20, help="ensemble members for the fit")
-    ens.add_argument("--holdout", type=int, default=10, help="extra members to validate the PCE on")
-    ens.add_argument("--order", type=int, default=1, help="Hermite PCE total order")
-    ens.add_argument("--seed", type=int, default=0)
-    ens.add_argument("--out", default="db.h5", help="database file (HDF5)")
-    ens.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    ens.add_argument("--no-progress", action="store_true")
-    ens.add_argument(
-        "--processes",
-        type=int,
-        default=0,
-        help="run members in N worker processes (default: threads, the model releases the GIL)",
-    )
-    ens.add_argument(
-        "--scheduler",
-        metavar="tcp://HOST:PORT",
-        help="run members on the workers of this Dask scheduler (pip install 'floodswarm[cluster]')",
-    )
-    ens.add_argument(
-        "--scheduler-timeout", type=float, default=10.0, metavar="S",
-        help="seconds to wait for the scheduler to answer (and 6x that for a first worker)",
-    )  # fmt: skip
+    from swarm.app.ensemble import add_arguments as ensemble_args
+
+    ensemble_args(ens)
 
     exp_ = ground_sub.add_parser(
         "export", help="the store's estimate and events as NetCDF (CF), COG and GeoPackage"

@@ -10,7 +10,48 @@ from typing import Any
 from swarm.app.args import check_out_file
 from swarm.errors import InputError
 
-__all__ = ["run"]
+__all__ = ["add_arguments", "run"]
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Flags of ``swarm ground ensemble``."""
+    p.add_argument(
+        "--scenario", default="canyon", help="bundled name (canyon, bigtujunga) or TOML file"
+    )
+    p.add_argument("--members", type=int, default=20, help="ensemble members for the fit")
+    p.add_argument("--holdout", type=int, default=10, help="extra members to validate the PCE on")
+    p.add_argument("--order", type=int, default=1, help="Hermite PCE total order")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="db.h5", help="database file (HDF5)")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument(
+        "--processes",
+        type=int,
+        default=0,
+        help="run members in N worker processes (default: threads, the model releases the GIL)",
+    )
+    p.add_argument(
+        "--scheduler",
+        metavar="tcp://HOST:PORT",
+        help="run members on the workers of this Dask scheduler (pip install 'floodswarm[cluster]')",
+    )
+    p.add_argument(
+        "--reduced", metavar="FILE", default=None,
+        help="also write the reduced database (drifter water only, quantised) for the UAVs",
+    )  # fmt: skip
+    p.add_argument(
+        "--draft", type=float, default=0.05, metavar="M",
+        help="the drifters' draft, m: the water the reduced database keeps (default 0.05)",
+    )  # fmt: skip
+    p.add_argument(
+        "--margin", type=int, default=1, metavar="CELLS",
+        help="cells of margin around the training members' drifter water (default 1)",
+    )  # fmt: skip
+    p.add_argument(
+        "--scheduler-timeout", type=float, default=10.0, metavar="S",
+        help="seconds to wait for the scheduler to answer (and 6x that for a first worker)",
+    )  # fmt: skip
 
 
 def _fmt(v: Any) -> str:
@@ -23,6 +64,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from swarm.pce.cluster import ensemble_executor
 
     check_out_file(args.out)
+    if args.reduced is not None:
+        check_out_file(args.reduced)
+        if not args.draft > 0:
+            raise InputError(f"--draft must be > 0, got {args.draft}")
+        if args.margin < 0:
+            raise InputError(f"--margin must be >= 0, got {args.margin}")
     scenario = load_scenario(args.scenario)
     if args.processes < 0:
         raise InputError(f"--processes must be >= 0, got {args.processes}")
@@ -44,6 +91,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             seed=args.seed,
             executor=executor,
             progress=not (args.no_progress or args.json),
+            reduced=args.reduced,
+            draft_m=args.draft,
+            margin_cells=args.margin,
         )
     out = rep.as_json()
     out["executor"] = (
@@ -68,8 +118,26 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 f"{_fmt(err['velocity'])} (always-wet {_fmt(out['holdout_always_wet']['velocity'])}, "
                 f"wet/dry edge {_fmt(out['holdout_wet_dry_edge']['velocity'])}), depth {_fmt(err['depth'])}"
             )
+        _print_reduced(out.get("reduced"))
         print(
             f"wrote {rep.path} (content sha256 {rep.content_sha256[:16]}...,"
             f" data sha256 {rep.data_sha256[:16]}...)"
         )
     return out
+
+
+def _print_reduced(red: dict[str, Any] | None) -> None:
+    if red is None:
+        return
+    print(
+        f"reduced {red['path']}: {red['bytes'] / 1e6:.2f} MB (dense {red['dense_bytes'] / 1e6:.2f}"
+        f" MB), drifter water {100 * red['kept_fraction']:.1f} % of cells and steps"
+    )
+    err = red.get("holdout_water_error")
+    if err:
+        print(
+            "hold-out error on drifter water, dense -> reduced: "
+            + ", ".join(
+                f"{v} {_fmt(err['dense'][v])} -> {_fmt(err['reduced'][v])}" for v in err["dense"]
+            )
+        )

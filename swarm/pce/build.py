@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Mapping
 from concurrent.futures import Executor, ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import partial
@@ -75,6 +76,9 @@ class BuildReport:
     content_sha256: str
     #: the hash of the numbers (no creation time): equal for every executor that ran them
     data_sha256: str
+    #: the reduced database, if one was asked for: path, bytes (and the dense file's), the
+    #: share of cells and steps kept, hold-out errors on drifter water dense and reduced
+    reduced: dict[str, Any] | None = None
 
     def as_json(self) -> dict[str, Any]:
         """Plain-JSON form (NaN as None)."""
@@ -107,8 +111,16 @@ def build_database(
     seed: int = 0,
     executor: Executor | None = None,
     progress: bool = True,
+    reduced: str | Path | None = None,
+    draft_m: float = 0.05,
+    quanta: Mapping[str, float] | None = None,
+    margin_cells: int = 1,
 ) -> BuildReport:
     """Run the ensemble, fit the PCE, validate it and write the database.
+
+    With ``reduced``, also write its reduced form there (:mod:`swarm.pce.reduced`:
+    the drifter water of the training members at ``draft_m`` grown by
+    ``margin_cells``, ``quanta`` per variable) and score both on the hold-out members' drifter water.
 
     Raises
     ------
@@ -144,50 +156,26 @@ def build_database(
     t1 = time.perf_counter()
     pces = {v: fit_pce(xi, train[v], order, transform=priors) for v in VARS}
     t2 = time.perf_counter()
-    errs: dict[str, HoldoutError] = {}
-    overall: dict[str, float] = {}
-    wet: dict[str, float] = {}
-    edge: dict[str, float] = {}
-    per_step: dict[str, list[float]] = {}
-    maps: dict[str, np.ndarray] = {}
-    if holdout > 0:
-        thr = scenario.flood_threshold_m
-        all_depth = np.concatenate([train["depth"], test["depth"]])
-        wet_all = (all_depth > thr).all(axis=0)  # (T, ny, nx)
-        wet_any = (all_depth > thr).any(axis=0)
-        edge_mask = wet_any & ~wet_all
-        for v in VARS:
-            e_edge = holdout_error(pces[v], xi_t, test[v], mask=edge_mask)
-            e_wet = holdout_error(pces[v], xi_t, test[v], mask=wet_all)
-            errs[v] = e_edge
-            overall[v] = float(e_edge.overall)
-            edge[v] = (
-                float(e_edge.masked_overall) if e_edge.masked_overall is not None else float("nan")
-            )
-            wet[v] = (
-                float(e_wet.masked_overall) if e_wet.masked_overall is not None else float("nan")
-            )
-            per_step[v] = [float(x) for x in e_edge.per_step]
-            diff = pces[v].evaluate(xi_t) - test[v]
-            maps[v] = np.sqrt(np.mean(diff * diff, axis=0))
-        # the velocity as a vector field: combine vx and vy
-        px = pces["vx"].evaluate(xi_t)
-        py = pces["vy"].evaluate(xi_t)
-        num = (px - test["vx"]) ** 2 + (py - test["vy"]) ** 2
-        den = test["vx"] ** 2 + test["vy"] ** 2
-        overall["velocity"] = float(np.sqrt(num.sum() / den.sum()))
-        for name, m in (("velocity", wet_all), ("velocity_edge", edge_mask)):
-            mm = np.broadcast_to(m, num.shape)
-            val = (
-                float(np.sqrt(num[mm].sum() / den[mm].sum())) if den[mm].sum() > 0 else float("nan")
-            )
-            (wet if name == "velocity" else edge)["velocity"] = val
+    errs, overall, wet, edge, per_step, maps = (
+        _score_holdout(pces, xi_t, train, test, scenario.flood_threshold_m)
+        if holdout > 0
+        else ({}, {}, {}, {}, {}, {})
+    )
     grid = scenario_grid(scenario)
     times = np.arange(1, train["vx"].shape[1] + 1) * scenario.output_dt_s
     db = CoefficientDatabase.from_pces(
         grid, times, pces, members=members, holdout=errs or None, error_maps=maps or None
     )
     digest = write_database(out, db)
+    red_report = None
+    if reduced is not None:
+        from swarm.pce.reduced import drifter_water
+
+        red_report = _reduce(
+            db, Path(out), Path(reduced), drifter_water(train["depth"], draft_m, margin_cells=margin_cells),
+            xi_t, test, draft_m, quanta,
+        )  # fmt: skip
+        red_report["margin_cells"] = margin_cells
     t3 = time.perf_counter()
     return BuildReport(
         path=str(out),
@@ -205,7 +193,70 @@ def build_database(
         holdout_per_step=per_step,
         content_sha256=digest,
         data_sha256=database_data_sha256(out),
+        reduced=red_report,
     )
+
+
+def _score_holdout(
+    pces: dict[str, Any], xi_t: np.ndarray, train: dict[str, np.ndarray],
+    test: dict[str, np.ndarray], thr: float,
+) -> tuple[dict[str, HoldoutError], dict[str, float], dict[str, float], dict[str, float],
+           dict[str, list[float]], dict[str, np.ndarray]]:  # fmt: skip
+    """Hold-out errors (overall, always wet, wet/dry edge, per step) and RMS error maps."""
+    errs: dict[str, HoldoutError] = {}
+    overall: dict[str, float] = {}
+    wet: dict[str, float] = {}
+    edge: dict[str, float] = {}
+    per_step: dict[str, list[float]] = {}
+    maps: dict[str, np.ndarray] = {}
+    all_depth = np.concatenate([train["depth"], test["depth"]])
+    wet_all = (all_depth > thr).all(axis=0)  # (T, ny, nx)
+    wet_any = (all_depth > thr).any(axis=0)
+    edge_mask = wet_any & ~wet_all
+    for v in VARS:
+        e_edge = holdout_error(pces[v], xi_t, test[v], mask=edge_mask)
+        e_wet = holdout_error(pces[v], xi_t, test[v], mask=wet_all)
+        errs[v] = e_edge
+        overall[v] = float(e_edge.overall)
+        edge[v] = (
+            float(e_edge.masked_overall) if e_edge.masked_overall is not None else float("nan")
+        )
+        wet[v] = float(e_wet.masked_overall) if e_wet.masked_overall is not None else float("nan")
+        per_step[v] = [float(x) for x in e_edge.per_step]
+        diff = pces[v].evaluate(xi_t) - test[v]
+        maps[v] = np.sqrt(np.mean(diff * diff, axis=0))
+    # the velocity as a vector field: combine vx and vy
+    px = pces["vx"].evaluate(xi_t)
+    py = pces["vy"].evaluate(xi_t)
+    num = (px - test["vx"]) ** 2 + (py - test["vy"]) ** 2
+    den = test["vx"] ** 2 + test["vy"] ** 2
+    overall["velocity"] = float(np.sqrt(num.sum() / den.sum()))
+    for name, m in (("velocity", wet_all), ("velocity_edge", edge_mask)):
+        mm = np.broadcast_to(m, num.shape)
+        val = float(np.sqrt(num[mm].sum() / den[mm].sum())) if den[mm].sum() > 0 else float("nan")
+        (wet if name == "velocity" else edge)["velocity"] = val
+    return errs, overall, wet, edge, per_step, maps
+
+
+def _reduce(
+    db: CoefficientDatabase, out: Path, path: Path, water: np.ndarray,
+    xi_t: np.ndarray, test: Mapping[str, np.ndarray], draft_m: float,
+    quanta: Mapping[str, float] | None,
+) -> dict[str, Any]:  # fmt: skip
+    """Write ``db``'s reduced form to ``path``; its report (:attr:`BuildReport.reduced`)."""
+    from swarm.pce.reduced import DEFAULT_QUANTA, ReducedDatabase, score_reduction, write_reduced
+
+    red = ReducedDatabase.from_dense(db, water, draft_m=draft_m, quanta=quanta or DEFAULT_QUANTA)
+    write_reduced(path, red)
+    rep: dict[str, Any] = {
+        "path": str(path), "bytes": path.stat().st_size, "dense_bytes": out.stat().st_size,
+        "kept_fraction": red.kept_fraction, "draft_m": draft_m, "quanta": dict(red.quanta),
+    }  # fmt: skip
+    if test:
+        score = score_reduction(db, red, xi_t, test)
+        rep["holdout_water_error"] = {"dense": score.dense, "reduced": score.reduced}
+        rep["worst_increase"] = score.worst_increase()
+    return rep
 
 
 def scenario_grid(scenario: Scenario) -> GridInfo:

@@ -58,7 +58,17 @@ from swarm.pce.expansion import HoldoutError
 from swarm.pce.h5hash import check_hashes, load
 from swarm.pce.sampling import Prior
 
-__all__ = ["DEFAULT_QUANTA", "REDUCED_FORMAT", "ReducedDatabase", "read_reduced", "write_reduced"]
+__all__ = [
+    "DEFAULT_MARGIN_CELLS",
+    "DEFAULT_QUANTA",
+    "REDUCED_FORMAT",
+    "ReducedDatabase",
+    "ReductionScore",
+    "drifter_water",
+    "read_reduced",
+    "score_reduction",
+    "write_reduced",
+]
 
 #: Value of the root ``format`` attribute of a reduced database.
 REDUCED_FORMAT = "floodswarm-pce-reduced"
@@ -209,6 +219,13 @@ class ReducedDatabase:
         out[:, hit] = self.q[var][:, a + pos[hit]] * self.quanta[var]
         return out
 
+    def step_coef(self, var: str, step: int) -> npt.NDArray[np.float64]:
+        """(P+1, ny * nx) float64 coefficients of ``var`` at ``step``, 0 off the water."""
+        out = np.zeros((self.indices.shape[0], self.grid.ny * self.grid.nx))
+        a, b = int(self.offsets[step]), int(self.offsets[step + 1])
+        out[:, self.cells[a:b]] = self.q[var][:, a:b] * self.quanta[var]
+        return out
+
     def dense(self, var: str) -> npt.NDArray[np.float32]:
         """(P+1, T, ny, nx) float32 coefficients of ``var``, 0 off the water (small grids)."""
         t, ny, nx = self.shape
@@ -217,6 +234,86 @@ class ReducedDatabase:
             a, b = int(self.offsets[i]), int(self.offsets[i + 1])
             out[:, i, self.cells[a:b]] = self.q[var][:, a:b] * self.quanta[var]
         return out.reshape(-1, t, ny, nx)
+
+
+# ----------------------------------------------------------------------------- scoring
+
+
+#: cells of margin around the training members' drifter water (see :func:`drifter_water`)
+DEFAULT_MARGIN_CELLS = 1
+
+
+def drifter_water(
+    depth: npt.ArrayLike, draft_m: float, *, margin_cells: int = DEFAULT_MARGIN_CELLS
+) -> npt.NDArray[np.bool_]:
+    """(T, ny, nx): where some member of ``depth`` (n, T, ny, nx) has ``draft_m`` of water,
+    grown by ``margin_cells`` (the 8 neighbours, per step) for the water of members the
+    ensemble did not run. On the canyon (``swarm ground ensemble --members 20 --holdout 10
+    --order 1 --reduced R --margin M``, 2026-12-22) no margin cost up to 4.8 points of
+    hold-out error on drifter water (vy 0.213 -> 0.261), one cell at most 0.1, three none
+    to the printed 3 decimals, keeping 18.0, 22.0 and 30.4 % of the cells and steps."""
+    d = np.asarray(depth)
+    if d.ndim != 4:
+        raise InputError(f"depth: expected (members, T, ny, nx), got shape {d.shape}")
+    if margin_cells < 0:
+        raise InputError(f"margin_cells must be >= 0, got {margin_cells}")
+    water = (d >= draft_m).any(axis=0)
+    if margin_cells:
+        from scipy.ndimage import binary_dilation
+
+        water = binary_dilation(water, structure=np.ones((1, 3, 3), bool), iterations=margin_cells)
+    return np.asarray(water)
+
+
+@dataclass(frozen=True)
+class ReductionScore:
+    """Relative L2 hold-out errors on the hold-out members' own drifter water, per variable:
+    of the dense database and of the reduced one (the #19 budget: at most 0.01 more)."""
+
+    dense: dict[str, float]
+    reduced: dict[str, float]
+
+    def worst_increase(self) -> float:
+        """The largest increase of the error by the reduction, over the variables."""
+        return max((self.reduced[v] - self.dense[v] for v in self.dense), default=0.0)
+
+
+def score_reduction(
+    db: CoefficientDatabase,
+    red: ReducedDatabase,
+    xi_test: npt.ArrayLike,
+    test: Mapping[str, npt.ArrayLike],
+) -> ReductionScore:
+    """Score ``db`` and its reduction ``red`` on hold-out members, one step at a time.
+
+    ``test`` holds the members' outputs (n, T, ny, nx) per variable, ``depth``
+    among them (its draft is ``red.draft_m``); a member's drifter water is where
+    its own depth reaches the draft. Memory: one step's fields at a time.
+    """
+    from swarm.pce.expansion import _as_xi, _design
+
+    xi = _as_xi(xi_test, len(db.priors))
+    psi = _design(xi, db.indices)  # (n, P+1)
+    depth = np.asarray(test["depth"])
+    t = red.shape[0]
+    sums = {v: np.zeros(3) for v in red.q}  # dense error^2, reduced error^2, value^2
+    for step in range(t):
+        water = depth[:, step].reshape(depth.shape[0], -1) >= red.draft_m  # (n, cells)
+        for var in red.q:
+            ref = np.asarray(test[var])[:, step].reshape(water.shape)
+            dense = psi @ np.asarray(db.coef[var][:, step], dtype=np.float64).reshape(
+                psi.shape[1], -1
+            )
+            reduced = psi @ red.step_coef(var, step)
+            sums[var] += [
+                ((dense - ref)[water] ** 2).sum(), ((reduced - ref)[water] ** 2).sum(),
+                (ref[water] ** 2).sum(),
+            ]  # fmt: skip
+    rel = {v: np.sqrt(s[:2] / s[2]) if s[2] > 0 else np.full(2, np.nan) for v, s in sums.items()}
+    return ReductionScore(
+        dense={v: float(r[0]) for v, r in rel.items()},
+        reduced={v: float(r[1]) for v, r in rel.items()},
+    )
 
 
 # ----------------------------------------------------------------------------- file

@@ -93,3 +93,31 @@ def test_ground_ensemble_command_json(small: Path, tmp_path: Path) -> None:
     )  # fmt: skip
     assert bad.returncode == 2 and bad.stderr.startswith("swarm: error: unknown scenario")
     assert "Traceback" not in bad.stderr
+
+
+def test_build_writes_the_reduced_database_and_scores_it(small: Path, tmp_path: Path) -> None:
+    from swarm.pce.reduced import read_reduced
+
+    sc = load_scenario(small)
+    rep = build_database(
+        sc, tmp_path / "db.h5", members=12, holdout=4, order=2, progress=False,
+        reduced=tmp_path / "red.h5", draft_m=0.01, margin_cells=1,
+    )  # fmt: skip
+    red_rep = rep.reduced
+    assert red_rep is not None and red_rep["margin_cells"] == 1 and red_rep["draft_m"] == 0.01
+    red, db = read_reduced(tmp_path / "red.h5"), read_database(tmp_path / "db.h5")
+    assert (
+        red.kept_fraction == pytest.approx(red_rep["kept_fraction"]) and 0 < red.kept_fraction < 1
+    )
+    assert red_rep["bytes"] == (tmp_path / "red.h5").stat().st_size < red_rep["dense_bytes"]
+    err = red_rep["holdout_water_error"]
+    for v in ("vx", "vy", "depth"):
+        assert 0 < err["dense"][v] < 1 and 0 < err["reduced"][v] < 1
+    assert red_rep["worst_increase"] == pytest.approx(
+        max(err["reduced"][v] - err["dense"][v] for v in err["dense"])
+    )
+    # the reduced coefficients are the dense ones on the water, within half a quantum
+    water = red.dense("depth") != 0
+    assert (
+        np.abs(red.dense("vx") - np.where(water.any(axis=0), db.coef["vx"], 0)).max() <= 5e-4 + 1e-6
+    )

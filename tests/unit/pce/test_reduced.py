@@ -145,3 +145,41 @@ def test_bad_inputs_are_named() -> None:
         dataclasses.replace(red, cells=red.cells[::-1].copy())
     with pytest.raises(InputError, match="offsets"):
         dataclasses.replace(red, offsets=red.offsets[::-1].copy())
+
+
+def test_drifter_water_and_its_margin() -> None:
+    from swarm.pce.reduced import drifter_water
+
+    depth = np.zeros((3, 2, 7, 7))
+    depth[1, 0, 3, 3] = 0.2  # one member, one cell, step 0
+    depth[2, 1, 0, 0] = 0.04  # under the draft
+    w0 = drifter_water(depth, 0.05, margin_cells=0)
+    assert w0.sum() == 1 and w0[0, 3, 3]
+    w1 = drifter_water(depth, 0.05, margin_cells=1)
+    assert w1[0].sum() == 9 and w1[0, 2:5, 2:5].all() and not w1[1].any()
+    assert drifter_water(depth, 0.05, margin_cells=2)[0].sum() == 25
+    with pytest.raises(InputError, match="margin_cells"):
+        drifter_water(depth, 0.05, margin_cells=-1)
+
+
+def test_score_of_a_lossless_reduction_is_the_dense_score() -> None:
+    from swarm.pce.reduced import score_reduction
+
+    db = _dense()
+    rng = np.random.default_rng(5)
+    xi = rng.normal(size=(5, 2))
+    test = {v: db.pce(v).evaluate(xi) + rng.normal(scale=0.1, size=(5, T, NY, NX)) for v in db.coef}
+    test["depth"] = np.abs(test["depth"])
+    everywhere = np.ones((T, NY, NX), dtype=bool)
+    red = ReducedDatabase.from_dense(
+        db, everywhere, draft_m=0.05, quanta=dict.fromkeys(db.coef, 1e-9)
+    )
+    s = score_reduction(db, red, xi, test)
+    for v in db.coef:
+        assert s.reduced[v] == pytest.approx(s.dense[v], rel=1e-6) and s.dense[v] > 0
+    assert abs(s.worst_increase()) < 1e-6
+    # a reduction to no water at all: the error of predicting zero, 1
+    none = ReducedDatabase.from_dense(db, ~everywhere, draft_m=0.05)
+    assert all(
+        x == pytest.approx(1.0) for x in score_reduction(db, none, xi, test).reduced.values()
+    )
