@@ -202,10 +202,13 @@ class ReducedDatabase:
         """The flat cell indices in drifter water at ``step``, ascending."""
         return self.cells[self.offsets[step] : self.offsets[step + 1]]
 
-    def coef_at(self, var: str, step: int, cells: npt.ArrayLike) -> npt.NDArray[np.float64]:
-        """(P+1, n) coefficients of ``var`` at flat ``cells`` and ``step``; 0 off the water."""
-        if var not in self.q:
-            raise InputError(f"no variable {var!r} (have {', '.join(self.q)})")
+    def locate(
+        self, step: int, cells: npt.ArrayLike
+    ) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.int64]]:
+        """Which flat ``cells`` are in the water at ``step``, and where their columns are.
+
+        Returns ``(hit (n,), col (n,))``: for a hit, ``q[var][:, col]`` is its row.
+        """
         t = self.shape[0]
         if not 0 <= step < t:
             raise InputError(f"step {step} outside 0..{t - 1}")
@@ -215,8 +218,21 @@ class ReducedDatabase:
         pos = np.searchsorted(kept, want)
         hit = pos < kept.size
         hit[hit] = kept[pos[hit]] == want[hit]
-        out = np.zeros((self.indices.shape[0], want.size))
-        out[:, hit] = self.q[var][:, a + pos[hit]] * self.quanta[var]
+        return hit, a + pos
+
+    def coef_at(self, var: str, step: int, cells: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """(P+1, n) coefficients of ``var`` at flat ``cells`` and ``step``; 0 off the water."""
+        if var not in self.q:
+            raise InputError(f"no variable {var!r} (have {', '.join(self.q)})")
+        hit, col = self.locate(step, cells)
+        return self.gather(var, hit, col)
+
+    def gather(
+        self, var: str, hit: npt.NDArray[np.bool_], col: npt.NDArray[np.int64]
+    ) -> npt.NDArray[np.float64]:
+        """(P+1, n) coefficients of ``var`` at the cells :meth:`locate` found; 0 off the water."""
+        out = np.zeros((self.indices.shape[0], hit.size))
+        out[:, hit] = self.q[var][:, col[hit]] * self.quanta[var]
         return out
 
     def step_coef(self, var: str, step: int) -> npt.NDArray[np.float64]:
