@@ -108,8 +108,9 @@ from swarm.messages import (
     OperatorCommand,
     PlanIntent,
 )
-from swarm.pce.database import CoefficientDatabase, GridInfo
-from swarm.sensing.model import VelocitySurrogate
+from swarm.pce.database import GridInfo
+from swarm.pce.reduced import AnyDatabase
+from swarm.sensing.model import FieldSurrogate
 from swarm.sensing.reachable import reach_radius_m
 
 __all__ = ["Agent", "AgentConfig", "run_inline"]
@@ -146,7 +147,7 @@ class Agent:
         sensor: Sensor,
         *,
         vehicle: Vehicle | None = None,
-        vehicle_factory: Callable[[CoefficientDatabase], Vehicle] | None = None,
+        vehicle_factory: Callable[[AnyDatabase], Vehicle] | None = None,
         clock: Callable[[], float] = time.time,
         worker: Worker = run_in_thread,
         started_at: float | None = None,
@@ -165,8 +166,8 @@ class Agent:
         self.outbox = Outbox(cfg.data_dir / "outbox.sqlite", owner=self.id, clock=clock)
         self._seq = SequenceCounter()
         self._subs: list[Subscription] = []
-        self.db: CoefficientDatabase | None = None
-        self.sur: VelocitySurrogate | None = None
+        self.db: AnyDatabase | None = None  # dense or reduced: the agent reads its grid
+        self.sur: FieldSurrogate | None = None
         #: planning steps at which this UAV had no water in reach (moved, did not drop)
         self.dry_steps: set[int] = set()
         self.db_sha = ""
@@ -594,7 +595,7 @@ class Agent:
         return (int(c[0]), int(c[1])), team, cells
 
     def _solve(
-        self, sur: VelocitySurrogate, t: int, starts: NDArray[np.int64],
+        self, sur: FieldSurrogate, t: int, starts: NDArray[np.int64],
         est: FloodEstimate | None, *, team: list[str], step: int,
     ) -> NDArray[np.int64]:  # fmt: skip
         """The planner's call, in one place: the team's drop cells (j, h, 2) from ``starts``

@@ -3,7 +3,8 @@
 :class:`DatabaseFetch` turns each :class:`~swarm.messages.DatabaseAnnounce`
 heard into one job on the agent's worker: fetch the file chunk by chunk
 (:func:`swarm.bus.node.fetch_database`, unless it is on disk already), open
-it and build its surrogate, then post ``("database", (announce, database,
+it and build its surrogate (a dense or a reduced database, by its format:
+:func:`swarm.sensing.reduced.open_surrogate`), then post ``("database", (announce, database,
 surrogate, error))`` back into the agent's inbox. One fetch runs at a time; a
 failed one is tried again :data:`RETRY_S` s after it failed (the agent's
 clock), so a database announced before it is served still arrives.
@@ -21,8 +22,9 @@ from agents.flight import Post, Worker
 from swarm.bus.node import Transport, fetch_database
 from swarm.errors import SwarmError
 from swarm.messages import DatabaseAnnounce
-from swarm.pce.database import CoefficientDatabase, read_database
-from swarm.sensing.model import VelocitySurrogate
+from swarm.pce.reduced import AnyDatabase
+from swarm.sensing.model import FieldSurrogate
+from swarm.sensing.reduced import open_surrogate
 
 __all__ = ["RETRY_S", "DatabaseFetch"]
 
@@ -66,16 +68,16 @@ class DatabaseFetch:
                     tmp = path.with_suffix(".tmp")
                     tmp.write_bytes(data)
                     os.replace(tmp, path)
-                db = read_database(path)
-                post("database", (msg, db, VelocitySurrogate(db), None))
+                db, sur = open_surrogate(path)  # dense or reduced, by its format
+                post("database", (msg, db, sur, None))
             except (SwarmError, OSError) as exc:
                 post("database", (msg, None, None, str(exc)))
 
         self._worker(fetch)
 
     def fetched(
-        self, msg: DatabaseAnnounce, db: CoefficientDatabase | None,
-        sur: VelocitySurrogate | None, error: str | None, *, now: float,
+        self, msg: DatabaseAnnounce, db: AnyDatabase | None,
+        sur: FieldSurrogate | None, error: str | None, *, now: float,
     ) -> bool:  # fmt: skip
         """Apply a fetch's result (in the loop); whether ``db`` is now the one in use."""
         self._fetching = None

@@ -30,7 +30,8 @@ from numpy.typing import NDArray
 from agents.modes import Home
 from agents.vehicles import Vehicle, VehicleError, VehicleInfo, VehicleStatus
 from swarm.errors import SwarmError
-from swarm.pce.database import CoefficientDatabase, GridInfo
+from swarm.pce.database import GridInfo
+from swarm.pce.reduced import AnyDatabase
 from swarm.routing.missions import simplify_xy
 
 __all__ = ["RETRY_S", "UNIT_GRID", "Flight", "Leg", "Post", "Worker", "run_in_thread", "run_inline"]
@@ -116,7 +117,7 @@ class Flight:
 
     def __init__(
         self, agent_id: str, *, vehicle: Vehicle | None,
-        factory: Callable[[CoefficientDatabase], Vehicle] | None, worker: Worker, post: Post,
+        factory: Callable[[AnyDatabase], Vehicle] | None, worker: Worker, post: Post,
         tour_home: bool, takeoff_alt_m: float | None = None,
     ) -> None:  # fmt: skip
         self.id = agent_id
@@ -144,7 +145,7 @@ class Flight:
         return self.vehicle is not None and self.started_ok
 
     def ensure(
-        self, db: CoefficientDatabase, cell: Cell, *, clock: Callable[[], float],
+        self, db: AnyDatabase, cell: Cell, *, clock: Callable[[], float],
         speed_m_s: float, alt_m: float,
     ) -> None:  # fmt: skip
         """Have a vehicle (built at ``cell`` of ``db``'s grid) and start it on the worker when

@@ -44,6 +44,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data-dir", default="ground-data", help="store and database folder")
     p.add_argument("--scenario", default="canyon", help="scenario the database is built from")
     p.add_argument("--database", default=None, help="PCE database file (default: build one)")
+    p.add_argument(
+        "--agent-database", default=None, metavar="FILE",
+        help="the database served to the agents instead of --database: its reduced form "
+        "(swarm ground ensemble --reduced), of the same model",
+    )  # fmt: skip
+    p.add_argument(
+        "--reduced", action="store_true",
+        help="with the database built here: also build its reduced form and serve that to "
+        "the agents (drifter water only, quantised; docs/scale.md)",
+    )  # fmt: skip
     p.add_argument("--members", type=int, default=40)
     p.add_argument("--order", type=int, default=2)
     p.add_argument("--estimate-period", type=float, default=1.0, help="s between estimates")
@@ -88,19 +98,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def ensure_database(
     data_dir: Path, scenario: str, *, members: int, order: int, progress: bool,
-    executor: Executor | None = None,
+    executor: Executor | None = None, reduced: bool = False,
 ) -> Path:  # fmt: skip
-    """The data folder's database, built from ``scenario`` if it is not there yet."""
+    """The data folder's database, built from ``scenario`` if it is not there yet (with
+    ``reduced``, its reduced form too: :func:`reduced_path`)."""
     from swarm.flood.scenario import load_scenario
     from swarm.pce.build import build_database
 
     path = data_dir / f"pce-{scenario}-o{order}-m{members}.h5"
-    if not path.exists():
+    if not path.exists() or (reduced and not reduced_path(path).exists()):
         build_database(
             load_scenario(scenario), path, members=members, holdout=10, order=order,
-            progress=progress, executor=executor,
+            progress=progress, executor=executor, reduced=reduced_path(path) if reduced else None,
         )  # fmt: skip
     return path
+
+
+def reduced_path(db_path: Path) -> Path:
+    """Where the reduced form of the database ``db_path`` is kept."""
+    return db_path.with_name(db_path.stem + "-reduced.h5")
 
 
 def operator_token(path: str | None) -> str | None:
@@ -151,6 +167,12 @@ def _summary(
         "node": args.id,
         "mission": args.mission,
         "database": str(db_path),
+        # what the agents were served: this database or its reduced form
+        "agent_database": {
+            "path": str(ground.agent_db_path),
+            "sha256": ground.db_sha,
+            "bytes": ground.agent_db_path.stat().st_size,
+        },
         "estimate_version": ground.version,
         "measurements": counts.measurements,
         "drops": counts.drops,
@@ -226,10 +248,24 @@ def _serve(args: argparse.Namespace, cfg: Any, executor: Executor | None) -> dic
             order=args.order,
             progress=not args.json,
             executor=executor,
+            reduced=args.reduced,
         )
     )
     if not db_path.exists():
         raise InputError(f"--database {db_path}: no such file")
+    if args.reduced and args.database:
+        raise InputError(
+            "--reduced builds with the database; with --database give --agent-database"
+        )
+    agent_db = (
+        Path(args.agent_database)
+        if args.agent_database
+        else reduced_path(db_path)
+        if args.reduced
+        else None
+    )
+    if agent_db is not None and not agent_db.exists():
+        raise InputError(f"--agent-database {agent_db}: no such file")
     truth = parse_truth(args.sim_truth)
     stop = stop_on_signals("ground")
     snapshot = threading.Event()
@@ -253,6 +289,7 @@ def _serve(args: argparse.Namespace, cfg: Any, executor: Executor | None) -> dic
                 ),
                 scenario=load_scenario(args.scenario),
                 executor=executor,
+                agent_database=agent_db,
             )
             ground.start()
             dash = None

@@ -156,6 +156,22 @@ class GroundConfig:
             raise InputError(f"estimate_chunk_bytes must be in [1, {MAX_CHUNK_BYTES}]")
 
 
+def _check_same_model(db: CoefficientDatabase, path: Path) -> None:
+    """InputError unless the database at ``path`` (dense or reduced) is ``db``'s model."""
+    from swarm.pce.reduced import REDUCED_FORMAT, database_format, read_reduced
+
+    other = read_reduced(path) if database_format(path) == REDUCED_FORMAT else read_database(path)
+    if (
+        other.grid != db.grid
+        or other.priors != db.priors
+        or not np.array_equal(other.times_s, db.times_s)
+        or other.order != db.order
+    ):
+        raise InputError(
+            f"agent database {path}: not the ground database's model (grid, priors, times, order)"
+        )
+
+
 class GroundStation:
     """The ground's service over a transport and a store (module docstring)."""
 
@@ -169,6 +185,7 @@ class GroundStation:
         scenario: Any = None,
         clock: Callable[[], float] = time.time,
         executor: Executor | None = None,
+        agent_database: str | Path | None = None,
     ) -> None:
         self.cfg = cfg or GroundConfig()
         self.scenario = scenario
@@ -179,7 +196,12 @@ class GroundStation:
         self.clock = clock
         self.db_path = Path(database)
         self.db: CoefficientDatabase = read_database(self.db_path)
-        self.db_sha = file_sha256(self.db_path)
+        #: the file served to the agents (the same database, or its reduced form); its file
+        #: hash is the one the estimates name, so an agent knows they are on its database
+        self.agent_db_path = self.db_path if agent_database is None else Path(agent_database)
+        if agent_database is not None:
+            _check_same_model(self.db, self.agent_db_path)
+        self.db_sha = file_sha256(self.agent_db_path)
         self.sur = VelocitySurrogate(self.db)
         self._seq = SequenceCounter()
         self._lock = threading.Lock()
@@ -211,8 +233,8 @@ class GroundStation:
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> None:
-        """Serve and announce the database, reload the store, publish the estimate."""
-        data = self.db_path.read_bytes()
+        """Serve and announce the agents' database, reload the store, publish the estimate."""
+        data = self.agent_db_path.read_bytes()
         announce, chunks = database_chunks(
             data,
             src=self.transport.node_id,

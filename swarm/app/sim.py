@@ -111,6 +111,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--members", type=int, default=40)
     p.add_argument("--order", type=int, default=2)
+    p.add_argument(
+        "--reduced", action="store_true",
+        help="serve the agents the reduced database (drifter water only, quantised; "
+        "docs/scale.md) instead of the dense one",
+    )  # fmt: skip
     p.add_argument("--mission", default="sim")
     p.add_argument("--out", default="out/sim", help="report, picture, logs, stores")
     p.add_argument("--startup", type=float, default=10.0, help="s from launch to step 0")
@@ -400,6 +405,7 @@ class _Mission:
         self.logs.mkdir(parents=True, exist_ok=True)
         self.progress = not args.no_progress and not args.json
         self.db_path = self.out / f"pce-{self.scenario.name}-o{args.order}-m{args.members}.h5"
+        self.reduced_path = self.db_path.with_name(self.db_path.stem + "-reduced.h5")
         # the per-machine settings of the environment are not this mission's: its children
         # get every setting by flag, and none from there
         from agents.config import AGENT_ENV
@@ -423,13 +429,14 @@ class _Mission:
         from swarm.sensing.warmup import warm_up
 
         args, out = self.args, self.out
-        if not self.db_path.exists():
+        reduced = self.reduced_path if args.reduced else None
+        if not self.db_path.exists() or (reduced is not None and not reduced.exists()):
             if self.progress:
                 print(f"swarm sim: building the {self.scenario.name} PCE database",
                       file=sys.stderr)  # fmt: skip
             build_database(
                 self.scenario, self.db_path, members=args.members, holdout=10,
-                order=args.order, progress=self.progress,
+                order=args.order, progress=self.progress, reduced=reduced,
             )  # fmt: skip
         for sub in ("ground", "world", *self.ids):
             for stale in ("ground.sqlite", "ground.sqlite-wal", "ground.sqlite-shm",
@@ -466,6 +473,7 @@ class _Mission:
         self.children.spawn("ground", [
             *py, "ground", "--mission", args.mission, "--listen", f"{proto}/127.0.0.1:{g_port}",
             "--data-dir", str(out / "ground"), "--database", str(self.db_path),
+            *(["--agent-database", str(self.reduced_path)] if args.reduced else []),
             "--scenario", args.scenario, "--estimate-period", "0.2",
             "--dashboard", dash_at, "--operator-token-file", str(token_file),
             *(["--basemap", str(Path(args.basemap).resolve())] if args.basemap else []),

@@ -62,8 +62,10 @@ __all__ = [
     "DEFAULT_MARGIN_CELLS",
     "DEFAULT_QUANTA",
     "REDUCED_FORMAT",
+    "AnyDatabase",
     "ReducedDatabase",
     "ReductionScore",
+    "database_format",
     "drifter_water",
     "read_reduced",
     "score_reduction",
@@ -409,3 +411,13 @@ def read_reduced(path: str | os.PathLike[str], *, verify: bool = True) -> Reduce
         raise DatabaseError(f"{where}: inconsistent contents: {exc}") from exc
     except (TypeError, ValueError) as exc:
         raise DatabaseError(f"{where}: malformed metadata: {exc}") from exc
+
+
+#: a coefficient database of either form: both have the grid, times and priors
+AnyDatabase = CoefficientDatabase | ReducedDatabase
+
+
+def database_format(path: str | os.PathLike[str]) -> str:
+    """The root ``format`` of a database file: dense (``FORMAT``) or :data:`REDUCED_FORMAT`."""
+    with _reading(path) as (f, _where):
+        return str(f.attrs.get("format", ""))

@@ -18,15 +18,23 @@ value over the prior.
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from swarm.errors import InputError
 from swarm.pce.expansion import basis_norms
-from swarm.pce.reduced import ReducedDatabase
-from swarm.sensing.model import _values_and_grads
+from swarm.pce.reduced import (
+    REDUCED_FORMAT,
+    AnyDatabase,
+    ReducedDatabase,
+    database_format,
+    read_reduced,
+)
+from swarm.sensing.model import FieldSurrogate, VelocitySurrogate, _values_and_grads
 
-__all__ = ["ReducedSurrogate"]
+__all__ = ["ReducedSurrogate", "open_surrogate"]
 
 _NEIGHBOURS = np.array([(dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1)], dtype=np.int64)
 
@@ -128,3 +136,21 @@ class ReducedSurrogate:
             per = h.masked_per_step if h.masked_per_step is not None else h.per_step
             rel = float(np.nan_to_num(np.asarray(per, dtype=np.float64)[t], nan=0.0))
         return rel, ms
+
+
+def open_surrogate(path: str | os.PathLike[str]) -> tuple[AnyDatabase, FieldSurrogate]:
+    """A database file of either form, verified, and the planner's surrogate on it.
+
+    Raises
+    ------
+    swarm.pce.errors.DatabaseError
+        What :func:`~swarm.pce.database.read_database` or
+        :func:`~swarm.pce.reduced.read_reduced` reports.
+    """
+    from swarm.pce.database import read_database
+
+    if database_format(path) == REDUCED_FORMAT:
+        red = read_reduced(path)
+        return red, ReducedSurrogate(red)
+    db = read_database(path)
+    return db, VelocitySurrogate(db)

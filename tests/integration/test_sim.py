@@ -87,6 +87,26 @@ def test_sim_insecure_says_so(tmp_path: Path) -> None:
     assert "security: NONE" in (out / "report.md").read_text()
 
 
+def test_sim_on_the_reduced_database(tmp_path: Path) -> None:
+    out = tmp_path / "sim"
+    res = subprocess.run(
+        [sys.executable, "-m", "swarm.cli", "sim", "--agents", "2", "--steps", "3",
+         "--members", "20", "--order", "1", "--dashboard", "off", "--reduced",
+         "--no-progress", "--out", str(out), "--json"],
+        capture_output=True, text=True, timeout=400,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr[-2000:]
+    rep = json.loads(res.stdout)
+    assert rep["measurements_stored"] == 6 and rep["lost_measurements"] == 0
+    served = rep["ground"]["agent_database"]
+    assert served["path"].endswith("-reduced.h5")
+    dense = next(out.glob("pce-canyon-o1-m20.h5")).stat().st_size
+    assert served["bytes"] < dense / 5  # what the radio carried
+    for uav in ("uav1", "uav2"):  # every plan was made on it
+        plans = json.loads((out / uav / "report.json").read_text())["plans"]
+        assert len(plans) == 3 and {p["inputs"]["database"] for p in plans} == {served["sha256"]}
+
+
 def test_sim_bad_cut_link_is_one_line(tmp_path: Path) -> None:
     res = subprocess.run(
         [sys.executable, "-m", "swarm.cli", "sim", "--cut-link", "uav9@10-20",

@@ -37,3 +37,30 @@ def test_a_good_basemap_is_taken(tmp_path: Path) -> None:
     args = p.parse_args(["--basemap", str(tmp_path / "b.mbtiles"), "--dashboard", "127.0.0.1:0"])
     assert dashboard_config(args, tmp_path).basemap == tmp_path / "b.mbtiles"
     assert dashboard_config(p.parse_args([]), tmp_path).basemap is None
+
+
+def test_an_agent_database_of_another_model_is_one_error_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from swarm.flood.scenario import load_scenario
+    from swarm.pce.build import build_database
+
+    canyon = load_scenario("canyon")
+    build_database(canyon, tmp_path / "a.h5", members=6, holdout=0, order=1, progress=False)
+    build_database(canyon, tmp_path / "b.h5", members=15, holdout=0, order=2, progress=False)
+    common = ["ground", "--data-dir", str(tmp_path / "g"), "--dashboard", "off",
+              "--listen", "tcp/127.0.0.1:0", "--estimator", "pce", "--duration", "1"]  # fmt: skip
+    code = main([*common, "--database", str(tmp_path / "a.h5"),
+                 "--agent-database", str(tmp_path / "b.h5")])  # fmt: skip
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1
+    assert err[0] == (
+        f"swarm: error: agent database {tmp_path / 'b.h5'}: not the ground database's model"
+        " (grid, priors, times, order)"
+    )
+    code = main([*common, "--database", str(tmp_path / "a.h5"), "--reduced"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "with --database give --agent-database" in err[0]
+    code = main([*common, "--database", str(tmp_path / "a.h5"), "--agent-database", "nope.h5"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and err == ["swarm: error: --agent-database nope.h5: no such file"]
