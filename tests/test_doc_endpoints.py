@@ -5,7 +5,9 @@ README.md, docs/*.md, docs/agent.toml and docs/deploy/, and checked by the bus's
 check (:func:`swarm.bus.config.parse_endpoint`) and by Zenoh's
 (``zenoh.Config.insert_json5``). Autopilot URLs (``udpin:HOST:PORT``, ``tcp:...``, a
 serial ``/dev/...,BAUD``) are checked by the agent's
-(:func:`agents.vehicles.mavlink_url.parse_vehicle_url`). The loopback ones are opened:
+(:func:`agents.vehicles.mavlink_url.parse_vehicle_url`). Dask scheduler addresses
+(``tcp://HOST:8786``) by the cluster's (:func:`swarm.pce.cluster.check_scheduler_address`).
+The loopback ones are opened:
 Zenoh listens on their host (port 0: no fixed port is taken), pymavlink opens the UDP and
 TCP ones.
 
@@ -38,14 +40,19 @@ DOCS = [
 _END = r"[^\s`'\"(),;<>]"
 ZENOH_RE = re.compile(rf"(?<![\w/.-])(?:tcp|udp|tls|quic)/{_END}+")
 VEHICLE_RE = re.compile(
-    rf"(?<![\w/.-])(?:udp|udpin|udpout|udpbcast|tcp|tcpin|serial):{_END}+"
+    # "scheme://" is another tool's form (MAVSDK's udpin://, Dask's tcp://): never pymavlink's
+    rf"(?<![\w/.-])(?:udp|udpin|udpout|udpbcast|tcp|tcpin|serial):(?!//){_END}+"
     rf"|(?<![\w.-])/dev/tty{_END}+(?:,\d+)?"  # a serial device, and its baud after a comma
 )
+DASK_RE = re.compile(rf"(?<![\w/.-])tcp://{_END}+")
 #: Placeholders of the docs, and what stands in for them in the check.
-PLACEHOLDERS = {"HOST": "ground.local", "PORT": "7447", "GROUND": "10.0.0.1", "{port}": "14550"}
+PLACEHOLDERS = {
+    "SCHEDULER": "scheduler.local", "HOST": "ground.local", "PORT": "7447", "GROUND": "10.0.0.1",
+    "{port}": "14550",
+}  # fmt: skip
 #: Strings in the docs that are not ours to accept, and why.
 NOT_OURS = {
-    "udpin://127.0.0.1:{port}": "MAVSDK's own syntax (mavsdk.add_any_connection) in docs/mavlink.md",
+    "tcp://127.0.0.1:9": "the silent scheduler of docs/scale.md's error example (nothing listens)",
     "tcp/nowhere": "the bad endpoint of docs/bus.md's error example: it must be refused",
 }
 LOOPBACK = ("127.0.0.1", "localhost", "[::1]")
@@ -55,7 +62,7 @@ LOOPBACK = ("127.0.0.1", "localhost", "[::1]")
 class Found:
     doc: str
     line: int
-    kind: str  # "zenoh" or "vehicle"
+    kind: str  # "zenoh", "vehicle" or "dask"
     text: str
 
     def __str__(self) -> str:
@@ -73,7 +80,7 @@ def find_all() -> list[Found]:
     out: list[Found] = []
     for doc in DOCS:
         for n, line in enumerate(doc.read_text(encoding="utf-8").splitlines(), 1):
-            for kind, rx in (("zenoh", ZENOH_RE), ("vehicle", VEHICLE_RE)):
+            for kind, rx in (("zenoh", ZENOH_RE), ("vehicle", VEHICLE_RE), ("dask", DASK_RE)):
                 for m in rx.finditer(line):
                     text = m.group(0).rstrip(".:")  # the end of a sentence
                     if text.endswith("]") and "[" not in text:
@@ -85,6 +92,7 @@ def find_all() -> list[Found]:
 FOUND = find_all()
 ZENOH = [f for f in FOUND if f.kind == "zenoh" and f.text not in NOT_OURS]
 VEHICLE = [f for f in FOUND if f.kind == "vehicle" and f.text not in NOT_OURS]
+DASK = [f for f in FOUND if f.kind == "dask" and f.text not in NOT_OURS]
 
 
 def test_the_strings_are_found_and_the_exceptions_are_still_there() -> None:
@@ -93,7 +101,7 @@ def test_the_strings_are_found_and_the_exceptions_are_still_there() -> None:
     # would make every other test here pass)
     for known in ("tcp/127.0.0.1:7450", "tls/127.0.0.1:7447", "tcp/[::]:7447",
                   "/dev/ttyAMA0,921600", "udpout:192.168.1.10:14550", "tcp:127.0.0.1:5760",
-                  "udp:127.0.0.1:14550"):  # fmt: skip
+                  "udp:127.0.0.1:14550", "tcp://SCHEDULER:8786"):  # fmt: skip
         assert known in texts, known
     assert set(NOT_OURS) <= texts, set(NOT_OURS) - texts
     with pytest.raises(BusConfigError):
@@ -110,6 +118,13 @@ def test_zenoh_endpoint_is_accepted(found: Found) -> None:
 @pytest.mark.parametrize("found", VEHICLE, ids=str)
 def test_vehicle_url_is_accepted(found: Found) -> None:
     parse_vehicle_url(found.filled)
+
+
+@pytest.mark.parametrize("found", DASK, ids=str)
+def test_dask_scheduler_address_is_accepted(found: Found) -> None:
+    from swarm.pce.cluster import check_scheduler_address
+
+    assert check_scheduler_address(found.filled) == found.filled
 
 
 def _host_port(endpoint: str) -> tuple[str, str]:
