@@ -254,7 +254,7 @@ def export(
         measurement_points,
         start_from_drops,
     )
-    from swarm.pce.database import read_database
+    from swarm.pce.reduced import read_any_database
 
     path = _store_path(Path(store))
     m = _mission(path, mission)
@@ -273,7 +273,7 @@ def export(
     finally:
         st.close()
     db_path = _database(path, database, None if est is None else est.database_sha256)
-    db = read_database(db_path)
+    db = read_any_database(db_path)  # the dense one, or the reduced one the agents had
     if not db.grid.crs.strip():
         raise InputError(f"database {db_path}: its grid has no CRS: nothing to georeference")
     # everything in memory first: bad input is refused before a file is written

@@ -72,6 +72,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="run the database's ensemble and the posterior's re-fits on the workers of this "
         "Dask scheduler (pip install 'floodswarm[cluster]'); default: local threads",
     )  # fmt: skip
+    p.add_argument(
+        "--scheduler-timeout", type=float, default=10.0, metavar="S",
+        help="seconds to wait for the scheduler to answer (and 6x that for a first worker)",
+    )  # fmt: skip
     p.add_argument("--duration", type=float, default=0.0, help="exit after this many s (0: run)")
     p.add_argument(
         "--dashboard", default="127.0.0.1:8080", metavar="HOST:PORT",
@@ -224,7 +228,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     cfg = BusConfig.from_args(args.listen, args.connect, args.bus_config)
     with contextlib.ExitStack() as stack:
         executor = (
-            stack.enter_context(ensemble_executor(args.scheduler)) if args.scheduler else None
+            stack.enter_context(
+                ensemble_executor(
+                    args.scheduler,
+                    timeout_s=args.scheduler_timeout,
+                    workers_timeout_s=6 * args.scheduler_timeout,
+                )
+            )
+            if args.scheduler
+            else None
         )
         return _serve(args, cfg, executor)
 

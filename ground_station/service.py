@@ -157,18 +157,18 @@ class GroundConfig:
 
 
 def _check_same_model(db: CoefficientDatabase, path: Path) -> None:
-    """InputError unless the database at ``path`` (dense or reduced) is ``db``'s model."""
-    from swarm.pce.reduced import REDUCED_FORMAT, database_format, read_reduced
+    """InputError unless the database at ``path`` is ``db`` (the same numbers: its
+    ``data_sha256``) or the reduced form of it (made from that ``data_sha256``)."""
+    from swarm.pce.reduced import ReducedDatabase, read_any_database
 
-    other = read_reduced(path) if database_format(path) == REDUCED_FORMAT else read_database(path)
-    if (
-        other.grid != db.grid
-        or other.priors != db.priors
-        or not np.array_equal(other.times_s, db.times_s)
-        or other.order != db.order
-    ):
+    other = read_any_database(path)
+    made_from = (
+        other.source_data_sha256 if isinstance(other, ReducedDatabase) else other.data_sha256
+    )
+    if not db.data_sha256 or made_from != db.data_sha256:
         raise InputError(
-            f"agent database {path}: not the ground database's model (grid, priors, times, order)"
+            f"agent database {path}: not the ground's database nor its reduced form (made from "
+            f"data sha256 {made_from[:16] or 'unknown'}, the ground's is {db.data_sha256[:16]})"
         )
 
 

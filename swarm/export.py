@@ -41,8 +41,8 @@ import swarm
 from swarm.errors import InputError
 from swarm.messages import DropEvent, FloodEstimate, Measurement
 from swarm.pce.cf import GRID_MAPPING, cell_centres, coordinate_attrs, grid_mapping_attrs
-from swarm.pce.coefficients import CoefficientDatabase
 from swarm.pce.grid import GridInfo
+from swarm.pce.reduced import AnyDatabase
 
 __all__ = [
     "FIELDS",
@@ -122,7 +122,7 @@ def estimate_fields(est: FloodEstimate, grid: GridInfo) -> dict[str, npt.NDArray
     }
 
 
-def step_times(est: FloodEstimate, db: CoefficientDatabase) -> npt.NDArray[np.float64]:
+def step_times(est: FloodEstimate, db: AnyDatabase) -> npt.NDArray[np.float64]:
     """(T,) model time of each of the estimate's steps, s since the start of the flood run."""
     t = est.depth.shape[0]
     if est.first_step + t > db.times_s.size:
@@ -159,14 +159,14 @@ def iso_utc(unix_s: float) -> str:
 
 
 def estimate_dataset(
-    est: FloodEstimate, db: CoefficientDatabase, start_unix: float, *, time_comment: str = ""
+    est: FloodEstimate, db: AnyDatabase, start_unix: float, *, time_comment: str = ""
 ) -> Any:
     """The estimate as a CF-1.8 :class:`xarray.Dataset`.
 
     Parameters
     ----------
     est : FloodEstimate
-    db : CoefficientDatabase
+    db : CoefficientDatabase or ReducedDatabase
         The database it was made on: its grid, step times and parameter units.
     start_unix : float
         UTC time of the flood run's time 0 (the database's ``times_s`` origin), unix s;
@@ -249,7 +249,7 @@ def estimate_dataset(
     return ds
 
 
-def _parameter_variables(est: FloodEstimate, db: CoefficientDatabase) -> dict[str, Any]:
+def _parameter_variables(est: FloodEstimate, db: AnyDatabase) -> dict[str, Any]:
     """The parameter estimate: standardised on the ``parameter`` dimension, physical per name."""
     one = {"units": "1"}
     sd = np.sqrt(np.clip(np.diag(est.cov), 0.0, None))

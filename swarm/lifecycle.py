@@ -54,8 +54,13 @@ def stop_on_signals(
 
     signal.signal(signal.SIGTERM, handler)
     signal.signal(signal.SIGINT, handler)
-    owner = os.environ.get(OWNER_ENV, "")
-    if owner.isdigit():
+    # read once and not passed on: a process this one starts has another owner (or none)
+    owner = os.environ.pop(OWNER_ENV, "")
+    if owner.isdigit() and os.getppid() != int(owner):
+        log.warning(
+            "%s: started by pid %d, not its owner %s: not watching", name, os.getppid(), owner
+        )
+    elif owner.isdigit():
 
         def watch() -> None:
             while os.getppid() == int(owner):

@@ -28,7 +28,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 SPIN = "while True: pass"
-RESULT = re.compile(r"^(PASSED|FAILED|ERROR|SKIPPED)\s+(\S+)")
+RESULT = re.compile(r"^(PASSED|FAILED|ERROR|SKIPPED)\s+(?:\[\d+\]\s+)?(\S+?)(?::\s|$|\s)")
 
 
 @contextlib.contextmanager
@@ -42,12 +42,23 @@ def busy(k: int) -> Iterator[None]:
             p.wait()
 
 
-def run_once(args: list[str], folder: Path) -> tuple[int, float, dict[str, str], str]:
-    """One pytest run: its exit code, seconds, outcome per test id, and its output."""
+def run_once(
+    args: list[str], folder: Path, timeout_s: float
+) -> tuple[int, float, dict[str, str], str]:
+    """One pytest run: its exit code (124: past ``timeout_s``), seconds, outcome per test
+    id, and its output."""
     cmd = [sys.executable, "-m", "pytest", "-q", "-rA", "-p", "no:cacheprovider",
            f"--basetemp={folder}", *args]  # fmt: skip
     t0 = time.monotonic()
-    res = subprocess.run(cmd, capture_output=True, text=True)
+    try:
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
+    except subprocess.TimeoutExpired as exc:
+        out = (
+            (exc.stdout or b"").decode(errors="replace")
+            if isinstance(exc.stdout, bytes)
+            else (exc.stdout or "")
+        )
+        return 124, time.monotonic() - t0, {}, out + f"\nrepeat: past {timeout_s:g} s, killed\n"
     seconds = time.monotonic() - t0
     outcome: dict[str, str] = {}
     for line in res.stdout.splitlines():
@@ -63,6 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--busy", type=int, default=0, help="processes spinning on the CPU")
     p.add_argument("--keep", type=Path, default=Path("/tmp/floodswarm-repeat"))
     p.add_argument("--json", action="store_true")
+    p.add_argument("--timeout", type=float, default=3600.0, help="s a run may take")
     p.add_argument("pytest_args", nargs="+", help="after --: what pytest runs")
     a = p.parse_args(argv)
     if a.times < 1 or a.busy < 0:
@@ -73,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
         folder = a.keep / f"run-{i}"
         shutil.rmtree(folder, ignore_errors=True)
         with busy(a.busy):
-            rc, seconds, outcome, output = run_once(a.pytest_args, folder)
+            rc, seconds, outcome, output = run_once(a.pytest_args, folder, a.timeout)
         failed = sorted(t for t, o in outcome.items() if o in ("FAILED", "ERROR"))
         (a.keep / f"run-{i}.txt").write_text(output)
         if rc == 0:

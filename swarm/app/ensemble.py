@@ -66,6 +66,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     check_out_file(args.out)
     if args.reduced is not None:
         check_out_file(args.reduced)
+        if Path(args.reduced).resolve() == Path(args.out).resolve():
+            raise InputError(f"--reduced {args.reduced}: the same file as --out")
         if not args.draft > 0:
             raise InputError(f"--draft must be > 0, got {args.draft}")
         if args.margin < 0:

@@ -244,9 +244,15 @@ def _reduce(
     quanta: Mapping[str, float] | None,
 ) -> dict[str, Any]:  # fmt: skip
     """Write ``db``'s reduced form to ``path``; its report (:attr:`BuildReport.reduced`)."""
+    from swarm.pce.database import database_data_sha256
     from swarm.pce.reduced import DEFAULT_QUANTA, ReducedDatabase, score_reduction, write_reduced
 
-    red = ReducedDatabase.from_dense(db, water, draft_m=draft_m, quanta=quanta or DEFAULT_QUANTA)
+    if path.resolve() == out.resolve():
+        raise InputError(f"reduced: {path} is the database's own file")
+    red = ReducedDatabase.from_dense(
+        db, water, draft_m=draft_m, quanta=quanta or DEFAULT_QUANTA,
+        source_data_sha256=database_data_sha256(out),
+    )  # fmt: skip
     write_reduced(path, red)
     rep: dict[str, Any] = {
         "path": str(path), "bytes": path.stat().st_size, "dense_bytes": out.stat().st_size,

@@ -12,8 +12,11 @@
 * neither: N local threads (the flood kernel releases the GIL), N the CPUs.
 
 Every member is a pure function of its parameter vector and the results are
-stacked in member order, so whichever executor ran them the database is the same
-to the bit (its ``content_sha256`` shows it; tests/integration/test_cluster.py).
+stacked in member order, so whichever executor ran them the database holds the
+same numbers, to the bit on machines of the same CPU and software (its
+``data_sha256`` shows it, :mod:`swarm.pce.h5hash`; tests/integration/test_cluster.py).
+Only plain ``tcp://`` schedulers: a TLS one would need Dask's security settings,
+which are not passed through.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from swarm.errors import InputError, SwarmError
 
 __all__ = ["ClusterError", "check_scheduler_address", "ensemble_executor"]
 
-_ADDRESS = re.compile(r"^(tcp|tls|ws|wss|inproc)://[^\s/]+$")
+_ADDRESS = re.compile(r"^tcp://[^\s/]+:\d+$")
 
 
 class ClusterError(SwarmError):
@@ -55,7 +58,7 @@ def _client(address: str, timeout_s: float, workers_timeout_s: float) -> Any:
         ) from None
     try:
         client = Client(address, timeout=f"{timeout_s}s", set_as_default=False)
-    except (OSError, TimeoutError) as exc:
+    except Exception as exc:  # OSError, TimeoutError, and distributed's own on a bad peer
         raise ClusterError(
             f"no Dask scheduler answered at {address} within {timeout_s:g} s ({exc})"
         ) from None

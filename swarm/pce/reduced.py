@@ -67,6 +67,7 @@ __all__ = [
     "ReductionScore",
     "database_format",
     "drifter_water",
+    "read_any_database",
     "read_reduced",
     "score_reduction",
     "write_reduced",
@@ -102,6 +103,8 @@ class ReducedDatabase:
     error_maps: Mapping[str, npt.NDArray[np.float32]] = field(default_factory=dict)
     created: str = field(default_factory=_now_iso)
     software_version: str = ""
+    #: the ``data_sha256`` of the dense database it was made from ("" if unknown)
+    source_data_sha256: str = ""
     content_sha256: str = ""
     data_sha256: str = ""
 
@@ -144,12 +147,15 @@ class ReducedDatabase:
         *,
         draft_m: float,
         quanta: Mapping[str, float] = DEFAULT_QUANTA,
+        source_data_sha256: str = "",
     ) -> ReducedDatabase:
         """Keep ``db``'s coefficients where ``water`` (bool (T, ny, nx)) is True, quantised.
 
         ``water`` is the drifter water: where some ensemble member has at least
         ``draft_m`` of water at that step (the build knows its members; see
-        :func:`swarm.pce.build.build_database`).
+        :func:`swarm.pce.build.build_database`). ``source_data_sha256``: the dense
+        file's ``data_sha256`` (default: ``db``'s, set when it was read from a file),
+        recorded so a ground can check the reduced file is its own database's.
 
         Raises
         ------
@@ -174,10 +180,15 @@ class ReducedDatabase:
             step = float(quanta.get(var, 0.0))
             if not step > 0:
                 raise InputError(f"quanta[{var!r}] must be > 0, got {quanta.get(var)}")
-            kept = np.asarray(c, dtype=np.float64).reshape(p1, t, -1)[:, flat]
+            kept = np.asarray(c).reshape(p1, t, -1)[:, flat].astype(np.float64)  # masked first
             r = np.rint(kept / step)
-            big = np.abs(r).max(initial=0.0) > np.iinfo(np.int16).max
-            q[var] = r.astype(np.int32 if big else np.int16)
+            top = np.abs(r).max(initial=0.0)
+            if not np.isfinite(top) or top > np.iinfo(np.int32).max:
+                raise InputError(
+                    f"{var}: a coefficient is not finite or over {np.iinfo(np.int32).max} quanta"
+                    f" of {step:g}: use a larger quantum"
+                )
+            q[var] = r.astype(np.int32 if top > np.iinfo(np.int16).max else np.int16)
             if var in db.error_maps:
                 maps[var] = np.asarray(db.error_maps[var], dtype=np.float32).reshape(t, -1)[flat]
         return cls(
@@ -185,6 +196,7 @@ class ReducedDatabase:
             indices=db.indices, members=db.members, draft_m=float(draft_m), offsets=offsets,
             cells=cells, q=q, quanta={v: float(quanta[v]) for v in q}, holdout=dict(db.holdout),
             error_maps=maps, created=db.created, software_version=db.software_version,
+            source_data_sha256=source_data_sha256 or db.data_sha256,
         )  # fmt: skip
 
     # ------------------------------------------------------------------ queries
@@ -344,6 +356,7 @@ def write_reduced(path: str | os.PathLike[str], db: ReducedDatabase) -> str:
 
     def write(f: h5py.File) -> None:
         _write_header(f, REDUCED_FORMAT, db)
+        f.attrs["source_data_sha256"] = db.source_data_sha256
         w = f.create_group("water")
         w.attrs["draft_m"] = np.float64(db.draft_m)
         w.create_dataset("offsets", data=db.offsets)
@@ -405,7 +418,7 @@ def read_reduced(path: str | os.PathLike[str], *, verify: bool = True) -> Reduce
             offsets=parts.dataset("/water/offsets"), cells=parts.dataset("/water/cells"), q=q,
             quanta=quanta, holdout=holdout, error_maps=maps, created=parts.attr("/", "created"),
             software_version=parts.attr("/", "software_version"), content_sha256=content,
-            data_sha256=data,
+            data_sha256=data, source_data_sha256=str(parts.attr("/", "source_data_sha256")),
         )  # fmt: skip
     except InputError as exc:
         raise DatabaseError(f"{where}: inconsistent contents: {exc}") from exc
@@ -421,3 +434,12 @@ def database_format(path: str | os.PathLike[str]) -> str:
     """The root ``format`` of a database file: dense (``FORMAT``) or :data:`REDUCED_FORMAT`."""
     with _reading(path) as (f, _where):
         return str(f.attrs.get("format", ""))
+
+
+def read_any_database(path: str | os.PathLike[str], *, verify: bool = True) -> AnyDatabase:
+    """A database file of either form, by its ``format`` (both verified the same way)."""
+    from swarm.pce.database import read_database
+
+    if database_format(path) == REDUCED_FORMAT:
+        return read_reduced(path, verify=verify)
+    return read_database(path, verify=verify)

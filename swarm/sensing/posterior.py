@@ -40,6 +40,7 @@ set-membership bounds use the same local fit
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -58,6 +59,8 @@ if TYPE_CHECKING:
     from concurrent.futures import Executor
 
     from swarm.sensing.local import LocalSurrogate
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "CI90_Z",
@@ -316,30 +319,48 @@ def _fields_at(
 
 
 def fields_function(
-    scenario: Any, *, workers: int = 1, executor: Executor | None = None
-) -> FieldsFn:
+    scenario: Any, *, workers: int = 1, executor: Executor | None = None,
+    timeout_s: float | None = 600.0,
+) -> FieldsFn:  # fmt: skip
     """``fields(points)``: the scenario's flood model (vx, vy, depth) at normalised points.
 
     The points run on ``executor`` when given (e.g. a Dask cluster's,
     :func:`swarm.pce.cluster.ensemble_executor`; each point is a pure function of
-    the scenario, so the result is the same to the bit on any), else on
-    ``workers`` local threads (the model releases the GIL).
+    the scenario, so the result is the same on any machine of the same CPU and
+    software), else on ``workers`` local threads (the model releases the GIL).
+    A call on the executor that fails (a lost scheduler, no workers left) or
+    takes over ``timeout_s`` is logged as a warning and run on the local threads
+    instead, and so is every later call: a running ground does not stop for its
+    cluster. ``fields.fallbacks`` counts those changes (0 or 1).
     """
     mean = np.array([p.mean for p in scenario.priors])
     std = np.array([p.std for p in scenario.priors])
     one = partial(_fields_at, scenario, mean, std)
+    state: dict[str, Any] = {"executor": executor}
 
     def fields(points: NDArray[np.float64]) -> NDArray[np.float64]:
         pts = [np.array(p, dtype=np.float64) for p in np.atleast_2d(points)]
-        if executor is not None:
-            return np.stack(list(executor.map(one, pts)))
+        ex = state["executor"]
+        if ex is not None:
+            try:
+                return np.stack(list(ex.map(one, pts, timeout=timeout_s)))
+            except InputError:
+                raise  # the model refused the point: it would here too
+            except Exception as exc:  # the cluster's errors are its own types
+                log.warning(
+                    "the executor's model runs failed (%s: %s): running them on %d local "
+                    "thread(s) from now on", type(exc).__name__, exc, max(1, workers),
+                )  # fmt: skip
+                state["executor"] = None
+                fields.fallbacks += 1  # type: ignore[attr-defined]
         if workers <= 1 or len(pts) == 1:
             return np.stack([one(p) for p in pts])
         from concurrent.futures import ThreadPoolExecutor
 
-        with ThreadPoolExecutor(max_workers=workers) as ex:  # the model releases the GIL
-            return np.stack(list(ex.map(one, pts)))
+        with ThreadPoolExecutor(max_workers=workers) as pool:  # the model releases the GIL
+            return np.stack(list(pool.map(one, pts)))
 
+    fields.fallbacks = 0  # type: ignore[attr-defined]
     return fields
 
 

@@ -17,6 +17,7 @@ import time
 from collections.abc import Iterator
 from functools import partial
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -40,6 +41,7 @@ class Cluster:
         self.file = folder / "scheduler.json"
         env = {**os.environ, "PYTHONPATH": str(REPO)}
         self.env = env
+        self.workers: list[subprocess.Popen[bytes]] = []
         self.scheduler = subprocess.Popen(
             ["dask", "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
              "--scheduler-file", str(self.file)],
@@ -48,9 +50,13 @@ class Cluster:
         end = time.monotonic() + 60
         while not self.file.exists() and time.monotonic() < end:
             time.sleep(0.1)
-        self.address = json.loads(self.file.read_text())["address"]
-        self.workers = [self.add_worker(i) for i in range(workers)]
-        self.wait_for(workers)
+        try:
+            self.address = json.loads(self.file.read_text())["address"]
+            self.workers = [self.add_worker(i) for i in range(workers)]
+            self.wait_for(workers)
+        except BaseException:
+            self.close()
+            raise
 
     def add_worker(self, i: int) -> subprocess.Popen[bytes]:
         return subprocess.Popen(
@@ -155,11 +161,22 @@ def test_bad_scheduler_addresses_are_one_line(tmp_path: Path) -> None:
     assert res.returncode == 2 and "exclude each other" in res.stderr
 
 
-def _task_prefixes(address: str) -> set[str]:
+def _task_counts(address: str) -> dict[str, int]:
+    """Tasks the scheduler has seen so far, by the name of their function (its prefix)."""
     from distributed import Client
 
+    def counts(dask_scheduler: Any) -> dict[str, int]:
+        return {
+            k: int(sum(p.state_counts.values())) for k, p in dask_scheduler.task_prefixes.items()
+        }
+
     with Client(address, timeout="30s") as c:
-        return set(c.run_on_scheduler(lambda dask_scheduler: list(dask_scheduler.task_prefixes)))
+        return dict(c.run_on_scheduler(counts))
+
+
+def _ran_since(before: dict[str, int], address: str) -> set[str]:
+    after = _task_counts(address)
+    return {k for k, n in after.items() if n > before.get(k, 0)}
 
 
 @pytest.mark.slow
@@ -171,15 +188,17 @@ def test_a_refit_on_the_cluster_is_the_local_one(cluster: Cluster) -> None:
     scenario = load_scenario("canyon")
     points = np.array([[0.0, 0.0, 0.0, 0.0], [0.5, -0.5, 0.2, 1.0], [-1.0, 0.3, 0.0, -0.2]])
     local = fields_function(scenario, workers=2)(points)
+    before = _task_counts(cluster.address)
     with ensemble_executor(cluster.address) as ex:
         remote = fields_function(scenario, executor=ex)(points)
     assert remote.shape == local.shape and remote.dtype == local.dtype
     assert np.array_equal(remote, local)
-    assert "fields_at" in _task_prefixes(cluster.address)  # Dask strips the underscore
+    assert "fields_at" in _ran_since(before, cluster.address)  # Dask strips the underscore
 
 
 @pytest.mark.slow
 def test_the_ground_builds_and_calibrates_on_the_cluster(cluster: Cluster, tmp_path: Path) -> None:
+    before = _task_counts(cluster.address)
     res = subprocess.run(
         [sys.executable, "-m", "swarm.cli", "ground", "--mission", "m1", "--listen",
          "tcp/127.0.0.1:0", "--data-dir", str(tmp_path / "g"), "--members", "8", "--order", "1",
@@ -190,4 +209,4 @@ def test_the_ground_builds_and_calibrates_on_the_cluster(cluster: Cluster, tmp_p
     assert res.returncode == 0, res.stderr[-2000:]
     assert json.loads(res.stdout.strip().splitlines()[-1])["estimate_version"] >= 1
     # the ensemble's members and the calibration's model runs were the cluster's tasks
-    assert {"run_member", "fields_at"} <= _task_prefixes(cluster.address)
+    assert {"run_member", "fields_at"} <= _ran_since(before, cluster.address)

@@ -98,3 +98,22 @@ def test_an_orphans_hung_stop_exits_hard_with_every_threads_stack(tmp_path: Path
     assert "stopped" not in out.read_text()
     text = err.read_text()
     assert "its owner (pid" in text and "most recent call first" in text
+
+
+def test_the_owner_is_not_passed_on_nor_watched_through_a_wrapper() -> None:
+    code = (
+        "import os; from swarm.lifecycle import OWNER_ENV, stop_on_signals; "
+        "stop = stop_on_signals('x', poll_s=0.05); import time; time.sleep(0.3); "
+        "print(os.environ.get(OWNER_ENV), stop.is_set())"
+    )
+    env = {**os.environ, OWNER_ENV: str(os.getpid())}
+    direct = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert direct.stdout.split() == ["None", "False"], (
+        direct.stderr
+    )  # watched, alive, not passed on
+    # through a shell: its parent is not the owner it was told of, so it does not watch
+    wrapped = subprocess.run(
+        ["sh", "-c", f'{sys.executable} -c "{code}"; true'], env=env, capture_output=True, text=True
+    )  # fmt: skip
+    assert wrapped.stdout.split() == ["None", "False"], wrapped.stderr
+    assert "not its owner" in wrapped.stderr

@@ -54,9 +54,9 @@ def test_an_agent_database_of_another_model_is_one_error_line(
                  "--agent-database", str(tmp_path / "b.h5")])  # fmt: skip
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1
-    assert err[0] == (
-        f"swarm: error: agent database {tmp_path / 'b.h5'}: not the ground database's model"
-        " (grid, priors, times, order)"
+    assert err[0].startswith(
+        f"swarm: error: agent database {tmp_path / 'b.h5'}: not the ground's database nor its"
+        " reduced form (made from data sha256 "
     )
     code = main([*common, "--database", str(tmp_path / "a.h5"), "--reduced"])
     err = capsys.readouterr().err.strip().splitlines()

@@ -106,6 +106,7 @@ def test_build_writes_the_reduced_database_and_scores_it(small: Path, tmp_path: 
     red_rep = rep.reduced
     assert red_rep is not None and red_rep["margin_cells"] == 1 and red_rep["draft_m"] == 0.01
     red, db = read_reduced(tmp_path / "red.h5"), read_database(tmp_path / "db.h5")
+    assert red.source_data_sha256 == db.data_sha256 == rep.data_sha256  # made from that file
     assert (
         red.kept_fraction == pytest.approx(red_rep["kept_fraction"]) and 0 < red.kept_fraction < 1
     )

@@ -94,6 +94,7 @@ def test_round_trip_hashes_and_tampering(tmp_path: Path) -> None:
     np.testing.assert_array_equal(back.error_maps["vx"], red.error_maps["vx"])
     assert back.holdout["vx"].overall == 0.05 and back.draft_m == 0.05
     assert back.priors == PRIORS and back.grid == GRID
+    assert back.source_data_sha256 == ""  # made from a database in memory, not a file
     # the same numbers written again at another time: another content hash, the same data hash
     write_reduced(tmp_path / "r2.h5", dataclasses.replace(red, created="2027-01-01T00:00:00+00:00"))
     again = read_reduced(tmp_path / "r2.h5")
@@ -138,6 +139,10 @@ def test_bad_inputs_are_named() -> None:
         ReducedDatabase.from_dense(db, np.ones((T, NY, NX + 1), dtype=bool), draft_m=0.05)
     with pytest.raises(InputError, match=r"quanta\['vy'\] must be > 0"):
         ReducedDatabase.from_dense(db, _water(), draft_m=0.05, quanta={"vx": 1e-3, "depth": 1e-3})
+    coef = dict(db.coef)
+    coef["vx"] = coef["vx"] * 1e7  # past int32 at 1 mm/s
+    with pytest.raises(InputError, match="vx: a coefficient is not finite or over 2147483647"):
+        ReducedDatabase.from_dense(dataclasses.replace(db, coef=coef), _water(), draft_m=0.05)
     with pytest.raises(InputError, match="draft_m must be > 0"):
         ReducedDatabase.from_dense(db, _water(), draft_m=0.0)
     red = ReducedDatabase.from_dense(db, _water(), draft_m=0.05)

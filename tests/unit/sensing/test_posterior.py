@@ -243,3 +243,36 @@ def test_bad_inputs_name_what_is_wrong() -> None:
         Reads.build([0], [[0, 0]], [[0, 0]], [0], [[0, 0]], 0.0, [0.1], 0.02)
     with pytest.raises(InputError, match="fields returned"):
         fit_local(lambda p: np.zeros((1, 2)), np.zeros(K), np.eye(K))
+
+
+def test_a_failing_executor_falls_back_to_local_threads(caplog: pytest.LogCaptureFixture) -> None:
+    from concurrent.futures import Executor
+
+    from swarm.flood.scenario import parse_scenario
+    from swarm.sensing.posterior import fields_function
+
+    class Lost(Executor):  # a cluster whose scheduler has gone
+        calls = 0
+
+        def map(self, *args: object, **kwargs: object):  # type: ignore[no-untyped-def, override]
+            Lost.calls += 1
+            raise OSError("Timed out trying to connect to tcp://10.0.0.9:8786")
+
+    sc = parse_scenario({
+        "name": "t", "duration_s": 180.0, "output_dt_s": 90.0,
+        "terrain": {"kind": "canyon", "nx": 8, "ny": 6},
+        "clouds": [{"x_m": 1000.0, "y_m": 750.0, "spread_m": 300.0, "rate_mm_h": 290.0}],
+        "priors": {"rain_rate": {"mean": 290.0, "std_rel": 0.15, "unit": "mm/h"}},
+    })  # fmt: skip
+    pts = np.array([[0.0], [1.0]])
+    local = fields_function(sc, workers=2)(pts)
+    fn = fields_function(sc, workers=2, executor=Lost())
+    with caplog.at_level("WARNING"):
+        first = fn(pts)
+        second = fn(pts)
+    np.testing.assert_array_equal(first, local)
+    np.testing.assert_array_equal(second, local)
+    assert Lost.calls == 1 and fn.fallbacks == 1  # type: ignore[attr-defined]
+    assert (
+        "running them on 2 local thread(s) from now on" in caplog.text and "OSError" in caplog.text
+    )
