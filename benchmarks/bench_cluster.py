@@ -69,7 +69,11 @@ class Cluster:
         end = time.monotonic() + 60
         while not sf.exists() and time.monotonic() < end:
             time.sleep(0.1)
-        self.address = json.loads(sf.read_text())["address"]
+        try:
+            self.address = json.loads(sf.read_text())["address"]
+        except BaseException:
+            self.close()
+            raise
         for i in range(workers):
             self.procs.append(subprocess.Popen(
                 ["dask", "worker", self.address, "--nthreads", "1", "--nworkers", "1",
@@ -85,6 +89,7 @@ class Cluster:
                 p.wait(timeout=30)
             except subprocess.TimeoutExpired:
                 p.kill()
+                p.wait()
 
 
 def _on_cluster(fn: Any, params: np.ndarray, workers: int, folder: Path) -> dict[str, Any]:
