@@ -141,24 +141,25 @@ def test_a_worker_killed_mid_ensemble_is_retried(cluster: Cluster) -> None:
     cluster.wait_for(2)
 
 
-def test_bad_scheduler_addresses_are_one_line(tmp_path: Path) -> None:
-    for address, code, text in [
-        ("localhost:8786", 2, "expected a Dask scheduler address such as tcp://HOST:8786"),
-        ("tcp://127.0.0.1:9", 1, "no Dask scheduler answered at tcp://127.0.0.1:9 within 2 s"),
-    ]:
-        res = subprocess.run(
-            [sys.executable, "-m", "swarm.cli", "ground", "ensemble", "--members", "6",
-             "--out", str(tmp_path / "x.h5"), "--scheduler", address, "--scheduler-timeout", "2"],
-            capture_output=True, text=True, timeout=120,
-        )  # fmt: skip
-        assert res.returncode == code, res.stderr
-        assert len(res.stderr.strip().splitlines()) == 1 and text in res.stderr, res.stderr
-    res = subprocess.run(
-        [sys.executable, "-m", "swarm.cli", "ground", "ensemble", "--members", "6",
-         "--out", str(tmp_path / "x.h5"), "--scheduler", "tcp://127.0.0.1:9", "--processes", "2"],
-        capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
-    assert res.returncode == 2 and "exclude each other" in res.stderr
+def test_bad_scheduler_addresses_are_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from swarm.cli import main
+
+    base = ["ground", "ensemble", "--members", "6", "--out", str(tmp_path / "x.h5")]
+    for extra, code, text in [
+        (["--scheduler", "localhost:8786"], 2,
+         "expected a Dask scheduler address such as tcp://HOST:8786"),
+        (["--scheduler", "tls://10.0.0.1:8786"], 2, "expected a Dask scheduler address"),
+        (["--scheduler", "tcp://127.0.0.1:9", "--scheduler-timeout", "2"], 1,
+         "no Dask scheduler answered at tcp://127.0.0.1:9 within 2 s"),
+        (["--scheduler", "tcp://127.0.0.1:9", "--processes", "2"], 2, "exclude each other"),
+        (["--reduced", str(tmp_path / "x.h5")], 2, "the same file as --out"),
+    ]:  # fmt: skip
+        assert main([*base, *extra]) == code, extra
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and text in err[0], (extra, err)
+    assert not (tmp_path / "x.h5").exists()
 
 
 def _task_counts(address: str) -> dict[str, int]:
