@@ -132,6 +132,20 @@ class LinearModel:
         return t
 
 
+def _checked_query(
+    k: int, shape: tuple[int, int, int], xi: ArrayLike, step: int, cells: ArrayLike
+) -> tuple[NDArray[np.float64], int, NDArray[np.int64]]:
+    """A surrogate query's ``xi`` (k,), step and flat cell indices, checked (InputError)."""
+    x = np.asarray(xi, dtype=np.float64).reshape(-1)
+    if x.shape != (k,) or not np.isfinite(x).all():
+        raise InputError(f"xi must be {k} finite values, got {x.shape}")
+    t = int(step)
+    if not 0 <= t < shape[0]:
+        raise InputError(f"step {t} is outside the database's 0..{shape[0] - 1}")
+    c = np.atleast_2d(np.asarray(cells, dtype=np.int64))
+    return x, t, c[:, 0] * shape[2] + c[:, 1]
+
+
 def _values_and_grads(
     coef: NDArray[np.float64], indices: NDArray[np.int64], xi0: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -282,14 +296,7 @@ class VelocitySurrogate:
     def _where(
         self, xi: ArrayLike, step: int, cells: ArrayLike
     ) -> tuple[NDArray[np.float64], int, NDArray[np.int64]]:
-        x = np.asarray(xi, dtype=np.float64).reshape(-1)
-        if x.shape != (self.k,) or not np.isfinite(x).all():
-            raise InputError(f"xi must be {self.k} finite values, got {x.shape}")
-        t = int(step)
-        if not 0 <= t < self.shape[0]:
-            raise InputError(f"step {t} is outside the database's 0..{self.shape[0] - 1}")
-        c = np.atleast_2d(np.asarray(cells, dtype=np.int64))
-        return x, t, c[:, 0] * self.shape[2] + c[:, 1]
+        return _checked_query(self.k, self.shape, xi, step, cells)
 
     def at(
         self, xi: ArrayLike, step: int, cells: ArrayLike

@@ -32,7 +32,12 @@ from swarm.pce.reduced import (
     database_format,
     read_reduced,
 )
-from swarm.sensing.model import FieldSurrogate, VelocitySurrogate, _values_and_grads
+from swarm.sensing.model import (
+    FieldSurrogate,
+    VelocitySurrogate,
+    _checked_query,
+    _values_and_grads,
+)
 
 __all__ = ["ReducedSurrogate", "open_surrogate"]
 
@@ -59,14 +64,7 @@ class ReducedSurrogate:
     def _where(
         self, xi: ArrayLike, step: int, cells: ArrayLike
     ) -> tuple[NDArray[np.float64], int, NDArray[np.int64]]:
-        x = np.asarray(xi, dtype=np.float64).reshape(-1)
-        if x.shape != (self.k,) or not np.isfinite(x).all():
-            raise InputError(f"xi must be {self.k} finite values, got {x.shape}")
-        t = int(step)
-        if not 0 <= t < self.shape[0]:
-            raise InputError(f"step {t} is outside the database's 0..{self.shape[0] - 1}")
-        c = np.atleast_2d(np.asarray(cells, dtype=np.int64))
-        return x, t, c[:, 0] * self.shape[2] + c[:, 1]
+        return _checked_query(self.k, self.shape, xi, step, cells)
 
     def at(
         self, xi: ArrayLike, step: int, cells: ArrayLike
