@@ -20,6 +20,7 @@ import contextlib
 import json
 import re
 import shutil
+import signal
 import statistics
 import subprocess
 import sys
@@ -42,6 +43,12 @@ def busy(k: int) -> Iterator[None]:
             p.wait()
 
 
+def _default_sigint() -> None:
+    """A loop started in the background (``&``, nohup) ignores SIGINT, and so would every
+    process of its runs: a test that stops a process with Ctrl-C would wait for ever."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def run_once(
     args: list[str], folder: Path, timeout_s: float
 ) -> tuple[int, float, dict[str, str], str]:
@@ -51,7 +58,9 @@ def run_once(
            f"--basetemp={folder}", *args]  # fmt: skip
     t0 = time.monotonic()
     try:
-        res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
+        res = subprocess.run(
+            cmd, capture_output=True, text=True, timeout=timeout_s, preexec_fn=_default_sigint
+        )
     except subprocess.TimeoutExpired as exc:
         out = (
             (exc.stdout or b"").decode(errors="replace")
