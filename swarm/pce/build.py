@@ -167,13 +167,14 @@ def build_database(
         grid, times, pces, members=members, holdout=errs or None, error_maps=maps or None
     )
     digest = write_database(out, db)
+    data_digest = database_data_sha256(out)
     red_report = None
     if reduced is not None:
         from swarm.pce.reduced import drifter_water
 
         red_report = _reduce(
             db, Path(out), Path(reduced), drifter_water(train["depth"], draft_m, margin_cells=margin_cells),
-            xi_t, test, draft_m, quanta,
+            xi_t, test, draft_m, quanta, data_digest,
         )  # fmt: skip
         red_report["margin_cells"] = margin_cells
     t3 = time.perf_counter()
@@ -192,7 +193,7 @@ def build_database(
         holdout_wet_dry_edge=edge,
         holdout_per_step=per_step,
         content_sha256=digest,
-        data_sha256=database_data_sha256(out),
+        data_sha256=data_digest,
         reduced=red_report,
     )
 
@@ -241,17 +242,17 @@ def _score_holdout(
 def _reduce(
     db: CoefficientDatabase, out: Path, path: Path, water: np.ndarray,
     xi_t: np.ndarray, test: Mapping[str, np.ndarray], draft_m: float,
-    quanta: Mapping[str, float] | None,
+    quanta: Mapping[str, float] | None, data_digest: str,
 ) -> dict[str, Any]:  # fmt: skip
-    """Write ``db``'s reduced form to ``path``; its report (:attr:`BuildReport.reduced`)."""
-    from swarm.pce.database import database_data_sha256
+    """Write ``db``'s reduced form to ``path``; its report (:attr:`BuildReport.reduced`).
+    ``data_digest``: the dense file's ``data_sha256``, which the reduced one records."""
     from swarm.pce.reduced import DEFAULT_QUANTA, ReducedDatabase, score_reduction, write_reduced
 
     if path.resolve() == out.resolve():
         raise InputError(f"reduced: {path} is the database's own file")
     red = ReducedDatabase.from_dense(
         db, water, draft_m=draft_m, quanta=quanta or DEFAULT_QUANTA,
-        source_data_sha256=database_data_sha256(out),
+        source_data_sha256=data_digest,
     )  # fmt: skip
     write_reduced(path, red)
     rep: dict[str, Any] = {

@@ -25,13 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from swarm.errors import InputError
 from swarm.pce.expansion import basis_norms
-from swarm.pce.reduced import (
-    REDUCED_FORMAT,
-    AnyDatabase,
-    ReducedDatabase,
-    database_format,
-    read_reduced,
-)
+from swarm.pce.reduced import AnyDatabase, ReducedDatabase, read_any_database
 from swarm.sensing.model import (
     FieldSurrogate,
     VelocitySurrogate,
@@ -145,10 +139,7 @@ def open_surrogate(path: str | os.PathLike[str]) -> tuple[AnyDatabase, FieldSurr
         What :func:`~swarm.pce.database.read_database` or
         :func:`~swarm.pce.reduced.read_reduced` reports.
     """
-    from swarm.pce.database import read_database
-
-    if database_format(path) == REDUCED_FORMAT:
-        red = read_reduced(path)
-        return red, ReducedSurrogate(red)
-    db = read_database(path)
+    db = read_any_database(path)
+    if isinstance(db, ReducedDatabase):
+        return db, ReducedSurrogate(db)
     return db, VelocitySurrogate(db)
