@@ -49,6 +49,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="cells of margin around the training members' drifter water (default 1)",
     )  # fmt: skip
     p.add_argument(
+        "--quantum-mm", type=float, default=1.0, metavar="MM",
+        help="the reduced database's step, mm (depth) and mm/s (velocity) (default 1)",
+    )  # fmt: skip
+    p.add_argument(
+        "--memory-gb", type=float, default=4.0, metavar="GB",
+        help="keep the members' outputs in memory up to this size, else in a scratch file"
+        " (default 4)",
+    )  # fmt: skip
+    p.add_argument(
+        "--keep-members", metavar="DIR", default=None,
+        help="write the members' outputs to DIR/train.h5 and DIR/holdout.h5 and keep them",
+    )  # fmt: skip
+    p.add_argument(
         "--scheduler-timeout", type=float, default=10.0, metavar="S",
         help="seconds to wait for the scheduler to answer (and 6x that for a first worker)",
     )  # fmt: skip
@@ -72,6 +85,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             raise InputError(f"--draft must be > 0, got {args.draft}")
         if args.margin < 0:
             raise InputError(f"--margin must be >= 0, got {args.margin}")
+        if not args.quantum_mm > 0:
+            raise InputError(f"--quantum-mm must be > 0, got {args.quantum_mm}")
+    if not args.memory_gb > 0:
+        raise InputError(f"--memory-gb must be > 0, got {args.memory_gb}")
     scenario = load_scenario(args.scenario)
     if args.processes < 0:
         raise InputError(f"--processes must be >= 0, got {args.processes}")
@@ -96,6 +113,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             reduced=args.reduced,
             draft_m=args.draft,
             margin_cells=args.margin,
+            quanta={v: args.quantum_mm / 1000 for v in ("vx", "vy", "depth")},
+            memory_limit_bytes=int(args.memory_gb * 2**30),
+            keep_members=args.keep_members,
         )
     out = rep.as_json()
     out["executor"] = (
@@ -113,6 +133,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         )
         print(
             f"ensemble {rep.ensemble_s:.2f} s ({out['executor']}), fit {rep.fit_s:.3f} s, total {rep.total_s:.2f} s"
+            + (" (members' outputs on disk)" if rep.members_on_disk else "")
         )
         if err:
             print(

@@ -5,9 +5,11 @@ The ground station's numerics in one call (:func:`build_database`):
 1. sample ``members`` parameter vectors from the scenario's priors (Latin
    hypercube, seeded) plus ``holdout`` more for validation (another seed);
 2. run the flood model for each (parallel threads: the numba kernel
-   releases the GIL; or any :class:`concurrent.futures.Executor`);
+   releases the GIL; or any :class:`concurrent.futures.Executor`), keeping
+   their outputs in memory or, for a grid too large for that, in a scratch
+   file (:mod:`swarm.pce.members`);
 3. fit a Hermite PCE of the chosen order to vx, vy and depth at every cell
-   and output step;
+   and output step, a block of cells at a time (:mod:`swarm.pce.blockfit`);
 4. evaluate it on the hold-out members: relative error overall and per step,
    and split into the cells wet in every member at that step ("always wet")
    and the cells wet in some members only (the wet/dry edge, where a smooth
@@ -23,6 +25,7 @@ import os
 import time
 from collections.abc import Mapping
 from concurrent.futures import Executor, ThreadPoolExecutor
+from contextlib import ExitStack
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -34,14 +37,17 @@ import numpy.typing as npt
 from swarm.errors import InputError
 from swarm.flood.model import run_flood
 from swarm.flood.scenario import Scenario
+from swarm.pce.blockfit import fit_blocks, score_reduction_blocks
 from swarm.pce.database import (
     CoefficientDatabase,
     GridInfo,
     database_data_sha256,
     write_database,
 )
-from swarm.pce.ensemble import run_ensemble
-from swarm.pce.expansion import HoldoutError, fit_pce, holdout_error, n_terms
+from swarm.pce.ensemble import stream_ensemble
+from swarm.pce.expansion import n_terms
+from swarm.pce.members import DEFAULT_LIMIT_BYTES, MemberStore
+from swarm.pce.reduced import grow_water
 from swarm.pce.sampling import Prior, sample_priors
 
 __all__ = ["BuildReport", "build_database", "run_member", "scenario_grid"]
@@ -79,6 +85,8 @@ class BuildReport:
     #: the reduced database, if one was asked for: path, bytes (and the dense file's), the
     #: share of cells and steps kept, hold-out errors on drifter water dense and reduced
     reduced: dict[str, Any] | None = None
+    #: whether the members' outputs went to a scratch file (over ``memory_limit_bytes``)
+    members_on_disk: bool = False
 
     def as_json(self) -> dict[str, Any]:
         """Plain-JSON form (NaN as None)."""
@@ -115,12 +123,23 @@ def build_database(
     draft_m: float = 0.05,
     quanta: Mapping[str, float] | None = None,
     margin_cells: int = 1,
+    memory_limit_bytes: int = DEFAULT_LIMIT_BYTES,
+    scratch_dir: str | Path | None = None,
+    keep_members: str | Path | None = None,
 ) -> BuildReport:
     """Run the ensemble, fit the PCE, validate it and write the database.
 
     With ``reduced``, also write its reduced form there (:mod:`swarm.pce.reduced`:
     the drifter water of the training members at ``draft_m`` grown by
     ``margin_cells``, ``quanta`` per variable) and score both on the hold-out members' drifter water.
+
+    The members' outputs stay in memory up to ``memory_limit_bytes`` (each of the
+    training and the hold-out ensemble), else go to a scratch file in ``scratch_dir``
+    (default: the system's temporary folder) as float32, removed at the end
+    (:mod:`swarm.pce.members`); the fit reads them a block of cells at a time
+    (:mod:`swarm.pce.blockfit`). With ``keep_members`` (a folder) they go to
+    ``train.h5`` and ``holdout.h5`` there and stay, with their ``xi`` and ``params``
+    (:meth:`swarm.pce.members.MemberStore.open`).
 
     Raises
     ------
@@ -143,40 +162,48 @@ def build_database(
     fn = partial(run_member, scenario)
     own = executor is None
     ex = executor or ThreadPoolExecutor(max_workers=min(os.cpu_count() or 1, max(members, 1)))
-    try:
-        train = run_ensemble(fn, params, executor=ex, progress=progress)
-        test: dict[str, np.ndarray] = {}
-        xi_t = np.zeros((0, len(priors)))
+    with ExitStack() as stack:
+        store = partial(MemberStore, limit_bytes=memory_limit_bytes, scratch_dir=scratch_dir)
+        kept = None if keep_members is None else Path(keep_members)
+        if kept is not None:
+            kept.mkdir(parents=True, exist_ok=True)
+        train = stack.enter_context(store(members, keep=kept and kept / "train.h5"))
+        train.set_meta(xi=xi, params=params)
+        test = None
         if holdout > 0:
-            p_t, xi_t = sample_priors(priors, holdout, seed=seed + 1_000_003, method="random")
-            test = run_ensemble(fn, p_t, executor=ex, progress=progress)
-    finally:
-        if own:
-            ex.shutdown()
-    t1 = time.perf_counter()
-    pces = {v: fit_pce(xi, train[v], order, transform=priors) for v in VARS}
-    t2 = time.perf_counter()
-    errs, overall, wet, edge, per_step, maps = (
-        _score_holdout(pces, xi_t, train, test, scenario.flood_threshold_m)
-        if holdout > 0
-        else ({}, {}, {}, {}, {}, {})
-    )
-    grid = scenario_grid(scenario)
-    times = np.arange(1, train["vx"].shape[1] + 1) * scenario.output_dt_s
-    db = CoefficientDatabase.from_pces(
-        grid, times, pces, members=members, holdout=errs or None, error_maps=maps or None
-    )
-    digest = write_database(out, db)
-    data_digest = database_data_sha256(out)
-    red_report = None
-    if reduced is not None:
-        from swarm.pce.reduced import drifter_water
-
-        red_report = _reduce(
-            db, Path(out), Path(reduced), drifter_water(train["depth"], draft_m, margin_cells=margin_cells),
-            xi_t, test, draft_m, quanta, data_digest,
+            test = stack.enter_context(store(holdout, keep=kept and kept / "holdout.h5"))
+        xi_t = np.zeros((0, len(priors)))
+        try:
+            stream_ensemble(fn, params, train.put, executor=ex, progress=progress)
+            if test is not None:
+                p_t, xi_t = sample_priors(priors, holdout, seed=seed + 1_000_003, method="random")
+                test.set_meta(xi=xi_t, params=p_t)
+                stream_ensemble(fn, p_t, test.put, executor=ex, progress=progress, desc="hold-out")
+        finally:
+            if own:
+                ex.shutdown()
+        t1 = time.perf_counter()
+        fit = fit_blocks(
+            train, xi, order, priors, test=test, xi_test=xi_t if test is not None else None,
+            flood_threshold_m=scenario.flood_threshold_m, draft_m=draft_m, progress=progress,
         )  # fmt: skip
-        red_report["margin_cells"] = margin_cells
+        t2 = time.perf_counter()
+        times = np.arange(1, train.shapes["vx"][0] + 1, dtype=np.float64) * scenario.output_dt_s
+        db = CoefficientDatabase(
+            grid=scenario_grid(scenario), times_s=times, priors=tuple(priors), order=order,
+            indices=fit.indices, coef=fit.coef, members=members, holdout=fit.holdout,
+            error_maps=fit.error_maps,
+        )  # fmt: skip
+        digest = write_database(out, db)
+        data_digest = database_data_sha256(out)
+        red_report = None
+        if reduced is not None:
+            red_report = _reduce(
+                db, Path(out), Path(reduced), grow_water(fit.water, margin_cells), xi_t, test,
+                draft_m, quanta, data_digest,
+            )  # fmt: skip
+            red_report["margin_cells"] = margin_cells
+        on_disk = train.on_disk
     t3 = time.perf_counter()
     return BuildReport(
         path=str(out),
@@ -188,65 +215,25 @@ def build_database(
         ensemble_s=t1 - t0,
         fit_s=t2 - t1,
         total_s=t3 - t0,
-        holdout_rel_error=overall,
-        holdout_always_wet=wet,
-        holdout_wet_dry_edge=edge,
-        holdout_per_step=per_step,
+        holdout_rel_error=fit.overall,
+        holdout_always_wet=fit.always_wet,
+        holdout_wet_dry_edge=fit.wet_dry_edge,
+        holdout_per_step=fit.per_step,
         content_sha256=digest,
         data_sha256=data_digest,
         reduced=red_report,
+        members_on_disk=on_disk,
     )
-
-
-def _score_holdout(
-    pces: dict[str, Any], xi_t: np.ndarray, train: dict[str, np.ndarray],
-    test: dict[str, np.ndarray], thr: float,
-) -> tuple[dict[str, HoldoutError], dict[str, float], dict[str, float], dict[str, float],
-           dict[str, list[float]], dict[str, np.ndarray]]:  # fmt: skip
-    """Hold-out errors (overall, always wet, wet/dry edge, per step) and RMS error maps."""
-    errs: dict[str, HoldoutError] = {}
-    overall: dict[str, float] = {}
-    wet: dict[str, float] = {}
-    edge: dict[str, float] = {}
-    per_step: dict[str, list[float]] = {}
-    maps: dict[str, np.ndarray] = {}
-    all_depth = np.concatenate([train["depth"], test["depth"]])
-    wet_all = (all_depth > thr).all(axis=0)  # (T, ny, nx)
-    wet_any = (all_depth > thr).any(axis=0)
-    edge_mask = wet_any & ~wet_all
-    for v in VARS:
-        e_edge = holdout_error(pces[v], xi_t, test[v], mask=edge_mask)
-        e_wet = holdout_error(pces[v], xi_t, test[v], mask=wet_all)
-        errs[v] = e_edge
-        overall[v] = float(e_edge.overall)
-        edge[v] = (
-            float(e_edge.masked_overall) if e_edge.masked_overall is not None else float("nan")
-        )
-        wet[v] = float(e_wet.masked_overall) if e_wet.masked_overall is not None else float("nan")
-        per_step[v] = [float(x) for x in e_edge.per_step]
-        diff = pces[v].evaluate(xi_t) - test[v]
-        maps[v] = np.sqrt(np.mean(diff * diff, axis=0))
-    # the velocity as a vector field: combine vx and vy
-    px = pces["vx"].evaluate(xi_t)
-    py = pces["vy"].evaluate(xi_t)
-    num = (px - test["vx"]) ** 2 + (py - test["vy"]) ** 2
-    den = test["vx"] ** 2 + test["vy"] ** 2
-    overall["velocity"] = float(np.sqrt(num.sum() / den.sum()))
-    for name, m in (("velocity", wet_all), ("velocity_edge", edge_mask)):
-        mm = np.broadcast_to(m, num.shape)
-        val = float(np.sqrt(num[mm].sum() / den[mm].sum())) if den[mm].sum() > 0 else float("nan")
-        (wet if name == "velocity" else edge)["velocity"] = val
-    return errs, overall, wet, edge, per_step, maps
 
 
 def _reduce(
     db: CoefficientDatabase, out: Path, path: Path, water: np.ndarray,
-    xi_t: np.ndarray, test: Mapping[str, np.ndarray], draft_m: float,
+    xi_t: np.ndarray, test: MemberStore | None, draft_m: float,
     quanta: Mapping[str, float] | None, data_digest: str,
 ) -> dict[str, Any]:  # fmt: skip
     """Write ``db``'s reduced form to ``path``; its report (:attr:`BuildReport.reduced`).
     ``data_digest``: the dense file's ``data_sha256``, which the reduced one records."""
-    from swarm.pce.reduced import DEFAULT_QUANTA, ReducedDatabase, score_reduction, write_reduced
+    from swarm.pce.reduced import DEFAULT_QUANTA, ReducedDatabase, write_reduced
 
     if path.resolve() == out.resolve():
         raise InputError(f"reduced: {path} is the database's own file")
@@ -259,8 +246,9 @@ def _reduce(
         "path": str(path), "bytes": path.stat().st_size, "dense_bytes": out.stat().st_size,
         "kept_fraction": red.kept_fraction, "draft_m": draft_m, "quanta": dict(red.quanta),
     }  # fmt: skip
-    if test:
-        score = score_reduction(db, red, xi_t, test)
+    if test is not None:
+        coef = {v: np.asarray(c, dtype=np.float32) for v, c in db.coef.items()}
+        score = score_reduction_blocks(coef, db.indices, water, red.quanta, test, xi_t, draft_m)
         rep["holdout_water_error"] = {"dense": score.dense, "reduced": score.reduced}
         rep["worst_increase"] = score.worst_increase()
     return rep

@@ -33,7 +33,7 @@ from tqdm import tqdm
 from swarm.errors import InputError
 from swarm.pce.errors import PCEError
 
-__all__ = ["ModelFn", "run_ensemble"]
+__all__ = ["ModelFn", "run_ensemble", "stream_ensemble"]
 
 #: A model: one parameter vector (k,) in physical units -> named output arrays.
 ModelFn = Callable[[npt.NDArray[np.float64]], Mapping[str, npt.ArrayLike]]
@@ -80,15 +80,58 @@ def run_ensemble(
     swarm.errors.InputError
         ``params`` not of shape (n, k) with n >= 1.
     PCEError
+        As :func:`stream_ensemble`.
+    """
+    n = _checked_params(params).shape[0]
+    out: dict[str, npt.NDArray[Any]] = {}
+
+    def stack(i: int, arrays: Mapping[str, npt.NDArray[Any]]) -> None:
+        if not out:
+            out.update({k: np.empty((n, *a.shape), dtype=a.dtype) for k, a in arrays.items()})
+        for k, a in arrays.items():
+            out[k][i] = a
+
+    stream_ensemble(model_fn, params, stack, executor=executor, progress=progress)
+    return out
+
+
+def _checked_params(params: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    p = np.asarray(params, dtype=np.float64)
+    if p.ndim != 2 or p.shape[0] < 1:
+        raise InputError(f"params: expected shape (n, k) with n >= 1, got {p.shape}")
+    return p
+
+
+def stream_ensemble(
+    model_fn: ModelFn,
+    params: npt.ArrayLike,
+    sink: Callable[[int, Mapping[str, npt.NDArray[Any]]], None],
+    *,
+    executor: Executor | None = None,
+    progress: bool = True,
+    desc: str = "ensemble",
+) -> None:
+    """Run ``model_fn`` for every row of ``params``, handing each member's outputs to ``sink``.
+
+    ``sink(i, arrays)`` is called in this thread, once per member, as members
+    finish (in any order; ``i`` says which), so an ensemble larger than memory
+    can go to disk member by member (:class:`swarm.pce.members.MemberStore`).
+    Every member's outputs are checked against the first's names, shapes and
+    dtypes before the sink sees them. ``model_fn``, ``params``, ``executor``
+    and ``progress`` as in :func:`run_ensemble`.
+
+    Raises
+    ------
+    swarm.errors.InputError
+        ``params`` not of shape (n, k) with n >= 1.
+    PCEError
         A member raised (the message names its index and parameters; the
         original exception is the cause) or returned outputs whose names,
         shapes or dtypes differ from the others'. Members not yet started are
         cancelled; running ones finish in the background (Python cannot stop
         them) and the default pool waits for them before raising.
     """
-    p = np.asarray(params, dtype=np.float64)
-    if p.ndim != 2 or p.shape[0] < 1:
-        raise InputError(f"params: expected shape (n, k) with n >= 1, got {p.shape}")
+    p = _checked_params(params)
     n = p.shape[0]
     own = executor is None
     if executor is None:
@@ -96,15 +139,17 @@ def run_ensemble(
             max_workers=min(os.cpu_count() or 1, n),
             mp_context=multiprocessing.get_context("spawn"),
         )
-    futures: list[Future[Mapping[str, npt.ArrayLike]]] = []
+    # the pending futures only: a finished member's arrays are freed once the sink has them
+    # (as_completed drops its own references as it yields)
+    member: dict[Future[Mapping[str, npt.ArrayLike]], int] = {}
     try:
-        futures = [executor.submit(model_fn, p[i].copy()) for i in range(n)]
-        member = {f: i for i, f in enumerate(futures)}
-        out: dict[str, npt.NDArray[Any]] | None = None
+        for i in range(n):
+            member[executor.submit(model_fn, p[i].copy())] = i
+        ref: dict[str, tuple[tuple[int, ...], np.dtype[Any]]] | None = None
         first = -1
-        with tqdm(total=n, desc="ensemble", unit="member", disable=not progress) as bar:
-            for fut in as_completed(futures):
-                i = member[fut]
+        with tqdm(total=n, desc=desc, unit="member", disable=not progress) as bar:
+            for fut in as_completed(list(member)):
+                i = member.pop(fut)
                 try:
                     result = fut.result()
                 except Exception as exc:
@@ -112,36 +157,44 @@ def run_ensemble(
                         f"ensemble member {i} (params {_describe(p[i])}) failed: "
                         f"{type(exc).__name__}: {exc}"
                     ) from exc
+                del fut
                 if not isinstance(result, Mapping) or not result:
                     raise PCEError(
                         f"ensemble member {i} (params {_describe(p[i])}) returned "
                         f"{type(result).__name__}, expected a non-empty dict of arrays"
                     )
                 arrays = {str(key): np.asarray(v) for key, v in result.items()}
-                if out is None:
-                    out = {key: np.empty((n, *a.shape), dtype=a.dtype) for key, a in arrays.items()}
+                del result
+                if ref is None:
+                    ref = {key: (a.shape, a.dtype) for key, a in arrays.items()}
                     first = i
-                elif arrays.keys() != out.keys():
-                    raise PCEError(
-                        f"ensemble member {i} returned outputs {sorted(arrays)}, "
-                        f"member {first} returned {sorted(out)}"
-                    )
-                for key, a in arrays.items():
-                    ref = out[key]
-                    if a.shape != ref.shape[1:] or a.dtype != ref.dtype:
-                        raise PCEError(
-                            f"ensemble member {i} returned {key!r} of shape {a.shape} and dtype "
-                            f"{a.dtype}, member {first} {ref.shape[1:]} and {ref.dtype}"
-                        )
-                    ref[i] = a
+                _check_like(i, arrays, ref, first)
+                sink(i, arrays)
+                del arrays
                 bar.update(1)
     except BaseException:
-        for fut in futures:
-            fut.cancel()
+        for pending in member:
+            pending.cancel()
         raise
     finally:
         if own:
             executor.shutdown(wait=True, cancel_futures=True)
-    if out is None:  # unreachable: n >= 1 and every member returned
-        raise PCEError("ensemble produced no outputs")
-    return out
+
+
+def _check_like(
+    i: int,
+    arrays: Mapping[str, npt.NDArray[Any]],
+    ref: Mapping[str, tuple[tuple[int, ...], np.dtype[Any]]],
+    first: int,
+) -> None:
+    if arrays.keys() != ref.keys():
+        raise PCEError(
+            f"ensemble member {i} returned outputs {sorted(arrays)}, member {first} returned {sorted(ref)}"
+        )
+    for key, a in arrays.items():
+        shape, dtype = ref[key]
+        if a.shape != shape or a.dtype != dtype:
+            raise PCEError(
+                f"ensemble member {i} returned {key!r} of shape {a.shape} and dtype "
+                f"{a.dtype}, member {first} {shape} and {dtype}"
+            )

@@ -67,8 +67,11 @@ __all__ = [
     "ReductionScore",
     "database_format",
     "drifter_water",
+    "grow_water",
+    "quantise",
     "read_any_database",
     "read_reduced",
+    "reduction_sums",
     "score_reduction",
     "write_reduced",
 ]
@@ -180,8 +183,7 @@ class ReducedDatabase:
             step = float(quanta.get(var, 0.0))
             if not step > 0:
                 raise InputError(f"quanta[{var!r}] must be > 0, got {quanta.get(var)}")
-            kept = np.asarray(c).reshape(p1, t, -1)[:, flat].astype(np.float64)  # masked first
-            r = np.rint(kept / step)
+            r = quantise(np.asarray(c).reshape(p1, t, -1)[:, flat], step)  # masked first
             top = np.abs(r).max(initial=0.0)
             if not np.isfinite(top) or top > np.iinfo(np.int32).max:
                 raise InputError(
@@ -285,14 +287,24 @@ def drifter_water(
     d = np.asarray(depth)
     if d.ndim != 4:
         raise InputError(f"depth: expected (members, T, ny, nx), got shape {d.shape}")
+    return grow_water((d >= draft_m).any(axis=0), margin_cells)
+
+
+def grow_water(water: npt.ArrayLike, margin_cells: int) -> npt.NDArray[np.bool_]:
+    """``water`` (bool (T, ny, nx)) grown by ``margin_cells`` into the 8 neighbours, per step."""
+    w = np.asarray(water, dtype=bool)
     if margin_cells < 0:
         raise InputError(f"margin_cells must be >= 0, got {margin_cells}")
-    water = (d >= draft_m).any(axis=0)
     if margin_cells:
         from scipy.ndimage import binary_dilation
 
-        water = binary_dilation(water, structure=np.ones((1, 3, 3), bool), iterations=margin_cells)
-    return np.asarray(water)
+        w = binary_dilation(w, structure=np.ones((1, 3, 3), bool), iterations=margin_cells)
+    return np.asarray(w)
+
+
+def quantise(coef: npt.ArrayLike, step: float) -> npt.NDArray[np.float64]:
+    """``coef`` as a whole number of quanta ``step`` (float64, rounded to the nearest)."""
+    return np.rint(np.asarray(coef, dtype=np.float64) / step)
 
 
 @dataclass(frozen=True)
@@ -302,6 +314,17 @@ class ReductionScore:
 
     dense: dict[str, float]
     reduced: dict[str, float]
+
+    @classmethod
+    def from_sums(cls, sums: Mapping[str, npt.NDArray[np.float64]]) -> ReductionScore:
+        """From :func:`reduction_sums` added up per variable."""
+        rel = {
+            v: np.sqrt(s[:2] / s[2]) if s[2] > 0 else np.full(2, np.nan) for v, s in sums.items()
+        }
+        return cls(
+            dense={v: float(r[0]) for v, r in rel.items()},
+            reduced={v: float(r[1]) for v, r in rel.items()},
+        )
 
     def worst_increase(self) -> float:
         """The largest increase of the error by the reduction, over the variables."""
@@ -334,15 +357,22 @@ def score_reduction(
             dense = psi @ np.asarray(db.coef[var][:, step], dtype=np.float64).reshape(
                 psi.shape[1], -1
             )
-            reduced = psi @ red.step_coef(var, step)
-            sums[var] += [
-                ((dense - ref)[water] ** 2).sum(), ((reduced - ref)[water] ** 2).sum(),
-                (ref[water] ** 2).sum(),
-            ]  # fmt: skip
-    rel = {v: np.sqrt(s[:2] / s[2]) if s[2] > 0 else np.full(2, np.nan) for v, s in sums.items()}
-    return ReductionScore(
-        dense={v: float(r[0]) for v, r in rel.items()},
-        reduced={v: float(r[1]) for v, r in rel.items()},
+            sums[var] += reduction_sums(dense, psi @ red.step_coef(var, step), ref, water)
+    return ReductionScore.from_sums(sums)
+
+
+def reduction_sums(
+    dense: npt.NDArray[np.float64], reduced: npt.NDArray[np.float64],
+    ref: npt.NDArray[np.float64], water: npt.NDArray[np.bool_],
+) -> npt.NDArray[np.float64]:  # fmt: skip
+    """(3,): the squared errors of ``dense`` and ``reduced`` predictions against ``ref``
+    and the squared ``ref``, summed where ``water`` (all of one shape)."""
+    return np.array(
+        [
+            ((dense - ref)[water] ** 2).sum(),
+            ((reduced - ref)[water] ** 2).sum(),
+            (ref[water] ** 2).sum(),
+        ]
     )
 
 

@@ -122,3 +122,65 @@ def test_build_writes_the_reduced_database_and_scores_it(small: Path, tmp_path: 
     assert (
         np.abs(red.dense("vx") - np.where(water.any(axis=0), db.coef["vx"], 0)).max() <= 5e-4 + 1e-6
     )
+
+
+def test_a_build_past_the_memory_limit_runs_from_disk(small: Path, tmp_path: Path) -> None:
+    """Members past ``memory_limit_bytes`` go to a scratch file (float32): the same
+    database to float32 rounding, the same scores, and the scratch file removed."""
+    sc = load_scenario(small)
+    kw = {"members": 12, "holdout": 4, "order": 2, "progress": False, "draft_m": 0.01}
+    mem = build_database(sc, tmp_path / "mem.h5", reduced=tmp_path / "mem-r.h5", **kw)  # type: ignore[arg-type]
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    disk = build_database(
+        sc, tmp_path / "disk.h5", reduced=tmp_path / "disk-r.h5", memory_limit_bytes=1,
+        scratch_dir=scratch, **kw,  # type: ignore[arg-type]
+    )  # fmt: skip
+    assert disk.members_on_disk and not mem.members_on_disk
+    assert list(scratch.iterdir()) == []
+    a, b = read_database(tmp_path / "mem.h5"), read_database(tmp_path / "disk.h5")
+    for v in ("vx", "vy", "depth"):
+        scale = np.abs(a.coef[v]).max()
+        assert np.abs(a.coef[v] - b.coef[v]).max() <= 1e-5 * scale
+        assert disk.holdout_rel_error[v] == pytest.approx(mem.holdout_rel_error[v], rel=1e-4)
+    assert mem.reduced is not None and disk.reduced is not None
+    assert disk.reduced["kept_fraction"] == mem.reduced["kept_fraction"]
+    for v, e in mem.reduced["holdout_water_error"]["reduced"].items():
+        assert disk.reduced["holdout_water_error"]["reduced"][v] == pytest.approx(e, rel=1e-3)
+
+
+def test_kept_members_refit_to_the_same_database(small: Path, tmp_path: Path) -> None:
+    from swarm.pce.blockfit import fit_blocks
+    from swarm.pce.members import MemberStore
+
+    sc = load_scenario(small)
+    build_database(
+        sc, tmp_path / "db.h5", members=12, holdout=3, order=2, progress=False,
+        keep_members=tmp_path / "members",
+    )  # fmt: skip
+    db = read_database(tmp_path / "db.h5")
+    train = MemberStore.open(tmp_path / "members" / "train.h5")
+    try:
+        assert train.meta["params"].shape == (12, 2)
+        fit = fit_blocks(
+            train, train.meta["xi"], 2, db.priors, flood_threshold_m=sc.flood_threshold_m,
+            draft_m=0.05,
+        )  # fmt: skip
+    finally:
+        train.close()
+    for v in ("vx", "vy", "depth"):
+        np.testing.assert_array_equal(fit.coef[v], db.coef[v])
+    assert MemberStore.open(tmp_path / "members" / "holdout.h5").n == 3
+
+
+def test_ground_ensemble_refuses_bad_sizes(small: Path, tmp_path: Path) -> None:
+    for flag, value in (("--memory-gb", "0"), ("--quantum-mm", "-1")):
+        proc = subprocess.run(
+            [sys.executable, "-m", "swarm.cli", "ground", "ensemble", "--scenario", str(small),
+             "--members", "6", "--out", str(tmp_path / "db.h5"), "--reduced",
+             str(tmp_path / "r.h5"), flag, value],
+            capture_output=True, text=True, timeout=60, check=False,
+        )  # fmt: skip
+        assert proc.returncode == 2, proc.stderr
+        assert proc.stderr.startswith(f"swarm: error: {flag} must be > 0")
+        assert "Traceback" not in proc.stderr
