@@ -27,6 +27,12 @@
 # so the links the UAVs make to each other are on the mesh. Cutting one UAV's ground link
 # (`docker network disconnect <project>_ground-link <container>`) makes its traffic go
 # through the other UAVs' routers.
+#
+# The `cluster` profile adds a Dask scheduler and workers (one single-threaded worker per
+# container) on a network of their own, `cluster`, and the ground runs its ensemble and its
+# re-fits there when SCHEDULER names the scheduler (docs/scale.md):
+#
+#   SCHEDULER=tcp://scheduler:8786 docker-compose --profile cluster up --scale worker=4
 
 x-floodswarm: &floodswarm
   image: ${FLOODSWARM_IMAGE:-floodswarm:latest}
@@ -57,8 +63,10 @@ services:
     environment:
       SWARM_LOG: info
       FLOODSWARM_OPERATOR_TOKEN: ${FLOODSWARM_OPERATOR_TOKEN:-}
+      # the Dask scheduler of the `cluster` profile (tcp://scheduler:8786); empty: local threads
+      FLOODSWARM_SCHEDULER: ${SCHEDULER:-}
     volumes: ["ground-data:/data/ground", "keys:/keys:ro"]
-    networks: [ground-link]
+    networks: [ground-link, cluster]
     ports:
       - "${GROUND_PORT:-7447}:7447"
       - "${DASHBOARD_BIND:-127.0.0.1}:${DASHBOARD_PORT:-8080}:8080"
@@ -98,9 +106,35 @@ services:
     depends_on:
       ground: {condition: service_healthy}
 
+  # the `cluster` profile: a Dask scheduler and `--scale worker=N` workers for the ground's
+  # model runs. Plain TCP on the `cluster` network, which joins only the ground, the
+  # scheduler and the workers and reaches nothing outside (internal).
+  scheduler:
+    <<: *floodswarm
+    profiles: [cluster]
+    entrypoint: ["dask"]
+    command: scheduler --port 8786 --no-dashboard
+    networks: [cluster]
+    healthcheck:
+      test: ["CMD", "python", "-c", "import socket; socket.create_connection(('127.0.0.1', 8786), 2)"]
+      interval: 5s
+      timeout: 3s
+      retries: 60
+
+  worker:
+    <<: *floodswarm
+    profiles: [cluster]
+    entrypoint: ["dask"]
+    # one thread: a member is single-threaded numba; scale the service for more
+    command: worker tcp://scheduler:8786 --nthreads 1 --no-dashboard
+    networks: [cluster]
+    depends_on:
+      scheduler: {condition: service_healthy}
+
 networks:
   ground-link: {}
   mesh: {}
+  cluster: {internal: true}
 
 volumes:
   ground-data: {}

@@ -29,7 +29,7 @@ same run:
     events A published during each cut that reached G, by id, exactly once.
     Anchor: the lease (``BusConfig.lease_ms``) and when G sees A "relayed".
 ``database``
-    A 5 MiB PCE database in 1 MiB chunks (``serve_database`` /
+    A 5 MiB PCE database (or ``--db-file``'s bytes) in 1 MiB chunks (``serve_database`` /
     ``fetch_database``) reaches a late joiner, a fresh process: on loopback,
     and over the emulator at 10 Mbit/s and 20 ms each way. Reported both from
     the late node's start (``BusNode`` opened, announcement from history,
@@ -116,6 +116,8 @@ TARGETS = {
     "failover_s": 1.5,
     "db_loopback_s": 0.5,
     "db_emulated_s": 6.0,
+    # a real database file (--db-file): #19's reduced catchment database to an agent
+    "db_file_emulated_s": 30.0,
     "soak_cpu_pct": 50.0,
     "soak_lag_growth_ms": 1.0,
 }
@@ -695,7 +697,7 @@ def _child_fo_agent(spec: dict[str, Any]) -> None:
 
 def bench_database(args: argparse.Namespace) -> dict[str, Any]:
     """A late joiner fetches the database: loopback, then over an emulated radio."""
-    size = args.db_mib << 20
+    size = Path(args.db_file).stat().st_size if args.db_file else args.db_mib << 20
     rate, delay = args.rate_mbit * 1e6, args.delay_ms / 1000.0
     port = free_port()
     out: dict[str, Any] = {
@@ -705,12 +707,13 @@ def bench_database(args: argparse.Namespace) -> dict[str, Any]:
         "rate_mbit": args.rate_mbit,
         "delay_ms": args.delay_ms,
         "link_floor_s": size * 8 / rate + delay,
+        "file": args.db_file,
     }
     runs: dict[str, list[dict[str, Any]]] = {}
     n_joiner = 0
     with ExitStack() as stack:
         start = stack.enter_context(children())
-        server = start("db-server", {"port": port, "size": size, "seed": 7})
+        server = start("db-server", {"port": port, "size": size, "seed": 7, "file": args.db_file})
         ready = server.line()
         expected = {"sha256": ready["sha256"], "size": size, "n_chunks": ready["n_chunks"]}
         emu = stack.enter_context(LinkEmulator(("127.0.0.1", port), rate_bps=rate, delay_s=delay))
@@ -791,7 +794,10 @@ def tcp_through_emulator(size: int, rate: float, delay: float) -> dict[str, Any]
 
 
 def _child_db_server(spec: dict[str, Any]) -> None:
-    data = np.random.default_rng(spec["seed"]).bytes(spec["size"])
+    if spec.get("file"):
+        data = Path(spec["file"]).read_bytes()
+    else:
+        data = np.random.default_rng(spec["seed"]).bytes(spec["size"])
     config = BusConfig(listen=[endpoint(spec["port"])])
     with BusNode(config, mission=M, node_id="ground", role="ground", announce=False) as node:
         announce, chunks = database_chunks(
@@ -1152,14 +1158,15 @@ def rows_of(results: dict[str, Any]) -> list[dict[str, Any]]:
             }
         )
         em, tcp = db["emulated_bus"], db["tcp_anchor"]
+        goal = TARGETS["db_file_emulated_s" if db.get("file") else "db_emulated_s"]
         rows.append(
             {
                 "target": f"database {mib:g} MiB, {db['rate_mbit']:g} Mbit/s + {db['delay_ms']:g} ms, "
                 "node start -> verified",
                 "measured": f"{em['from_start_s']['p50']:.2f} s (query->verified "
                 f"{em['from_query_s']['p50']:.2f})",
-                "goal": f"<= {TARGETS['db_emulated_s']:g} s",
-                "met": bool(em["from_start_s"]["p50"] <= TARGETS["db_emulated_s"]),
+                "goal": f"<= {goal:g} s",
+                "met": bool(em["from_start_s"]["p50"] <= goal),
                 "anchor": f"TCP {tcp['bulk_s']:.2f} s, floor {db['link_floor_s']:.2f} s, "
                 f"RTT {tcp['rtt_ms']['p50']:.1f} ms",
                 "value": em["from_start_s"]["p50"],
@@ -1236,6 +1243,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--hold-s", type=float, help="failover: length of a cut, s (3; quick 2)")
     parser.add_argument("--estimate-ms", type=float, default=50.0, help="failover: estimate period")
     parser.add_argument("--db-mib", type=int, default=5, help="database size, MiB")
+    parser.add_argument(
+        "--db-file", metavar="FILE", help="database: serve this file (e.g. a reduced database)"
+    )
     parser.add_argument("--db-reps", type=int, help="database: loopback runs (5; quick 3)")
     parser.add_argument("--db-emu-reps", type=int, help="database: emulated-link runs (3; quick 1)")
     parser.add_argument("--rate-mbit", type=float, default=10.0, help="emulated link rate")

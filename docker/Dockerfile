@@ -16,9 +16,9 @@ COPY swarm /src/swarm
 COPY ground_station /src/ground_station
 COPY agents /src/agents
 RUN if ls /wheels/floodswarm-*.whl >/dev/null 2>&1; then \
-        /opt/floodswarm/bin/pip install --no-index --find-links /wheels floodswarm; \
+        /opt/floodswarm/bin/pip install --no-index --find-links /wheels "floodswarm[cluster]"; \
     else \
-        /opt/floodswarm/bin/pip install /src; \
+        /opt/floodswarm/bin/pip install "/src[cluster]"; \
     fi \
     && rm -rf /wheels /src
 ENV PATH=/opt/floodswarm/bin:$PATH

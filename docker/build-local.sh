@@ -31,7 +31,9 @@ fi
 
 echo "wheelhouse: pip wheel of the project and its dependencies"
 rm -f "$ROOT"/docker/wheelhouse/*.whl
-"$PYTHON" -m pip wheel --quiet --wheel-dir "$ROOT/docker/wheelhouse" "$ROOT"
+# with the [cluster] extra: the same image runs the Dask scheduler and workers of compose's
+# `cluster` profile
+"$PYTHON" -m pip wheel --quiet --wheel-dir "$ROOT/docker/wheelhouse" "$ROOT[cluster]"
 
 echo "image $IMAGE: from $BASE"
 docker build --quiet --build-arg BASE="$BASE" -t "$IMAGE" -f "$ROOT/docker/Dockerfile" "$ROOT" >/dev/null

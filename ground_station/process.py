@@ -68,9 +68,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="worlds the flood model's error is measured on at start (posterior)",
     )  # fmt: skip
     p.add_argument(
-        "--scheduler", default=None, metavar="tcp://HOST:PORT",
+        "--scheduler", default=os.environ.get("FLOODSWARM_SCHEDULER", "").strip() or None,
+        metavar="tcp://HOST:PORT",
         help="run the database's ensemble and the posterior's re-fits on the workers of this "
-        "Dask scheduler (pip install 'floodswarm[cluster]'); default: local threads",
+        "Dask scheduler (pip install 'floodswarm[cluster]'; env FLOODSWARM_SCHEDULER); "
+        "default: local threads",
     )  # fmt: skip
     p.add_argument(
         "--scheduler-timeout", type=float, default=10.0, metavar="S",

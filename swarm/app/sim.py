@@ -411,7 +411,7 @@ class _Mission:
         from agents.config import AGENT_ENV
         from swarm.bus.config import ENV
 
-        mine = {*ENV, *AGENT_ENV, "FLOODSWARM_MISSION"}
+        mine = {*ENV, *AGENT_ENV, "FLOODSWARM_MISSION", "FLOODSWARM_SCHEDULER"}
         env = {k: v for k, v in os.environ.items() if k not in mine}
         env["SWARM_LOG"] = os.environ.get("SWARM_LOG", "INFO")
         self.children = Children(self.logs, env)

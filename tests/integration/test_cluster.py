@@ -163,12 +163,13 @@ def test_bad_scheduler_addresses_are_one_line(
 
 
 def _task_counts(address: str) -> dict[str, int]:
-    """Tasks the scheduler has seen so far, by the name of their function (its prefix)."""
+    """Tasks the scheduler has finished so far (reached memory; ``state_counts`` counts
+    every state a task passed through), by the name of their function (its prefix)."""
     from distributed import Client
 
     def counts(dask_scheduler: Any) -> dict[str, int]:
         return {
-            k: int(sum(p.state_counts.values())) for k, p in dask_scheduler.task_prefixes.items()
+            k: int(p.state_counts.get("memory", 0)) for k, p in dask_scheduler.task_prefixes.items()
         }
 
     with Client(address, timeout="30s") as c:

@@ -4,7 +4,9 @@ The image comes from ``docker/build-local.sh``: a Debian base from Debian's pack
 project from a wheelhouse. The composition (ground, world, and the one ``uav`` service
 scaled to six containers) then flies a few steps. Each UAV container claims an identity
 slot of the keys volume, and finds the others by the ground's gossip. One UAV's ground link
-is cut with ``docker network disconnect`` for a few steps. The test checks that the six
+is cut with ``docker network disconnect`` for a few steps. The composition runs with the
+``cluster`` profile (a Dask scheduler and two workers), so the ground builds its database and
+calibrates on the workers. The test checks that the six
 took six distinct identities and flew, that the ground stores every measurement exactly
 once, and that the cut UAV sent events through a peer meanwhile. It supports Compose v2
 (``docker compose``) and Debian's v1 (``docker-compose``). It is skipped, with the reason,
@@ -48,6 +50,15 @@ IMAGE = os.environ.get("FLOODSWARM_IMAGE", "floodswarm:test")
 STEPS = 8
 SPEEDUP = 20.0  # a 90 s step takes 4.5 s: six agents on a shared 2-core machine keep up
 UAVS = 6  # docker compose up --scale uav=6
+WORKERS = 2  # the `cluster` profile's Dask workers: --scale worker=2
+# the scheduler's finished tasks by task name (those that reached memory: state_counts counts
+# every state a task passed through), and its workers, asked inside its container
+_TASKS = (
+    "import json; from distributed import Client; c = Client('tcp://127.0.0.1:8786', timeout=10);"
+    " t = c.run_on_scheduler(lambda dask_scheduler: {k: int(p.state_counts.get('memory', 0))"
+    " for k, p in dask_scheduler.task_prefixes.items()});"
+    " print(json.dumps({'tasks': t, 'workers': len(c.scheduler_info()['workers'])}))"
+)
 AGENTS = tuple(f"uav{i}" for i in range(1, UAVS + 1))
 CUT = "uav3"  # the identity whose container's ground link is cut
 
@@ -270,10 +281,15 @@ def _composition() -> Iterator[dict[str, Any]]:
     env = {
         **os.environ, "FLOODSWARM_IMAGE": IMAGE, "STEPS": str(STEPS), "SPEEDUP": str(SPEEDUP),
         "START_IN": "60", "GROUND_PORT": str(port), "SEED": "1", "DASHBOARD_PORT": str(dash_port),
+        # the `cluster` profile: the ground's ensemble and re-fits on two Dask workers
+        "COMPOSE_PROFILES": "cluster", "SCHEDULER": "tcp://scheduler:8786",
     }  # fmt: skip
     comp = Composition(f"fswtest{os.getpid()}", env)
     try:  # from here on, whatever happens, the composition is taken down
-        up = comp.compose("up", "-d", "--no-build", "--scale", f"uav={UAVS}", timeout=600)
+        up = comp.compose(
+            "up", "-d", "--no-build", "--scale", f"uav={UAVS}", "--scale", f"worker={WORKERS}",
+            timeout=600,
+        )  # fmt: skip
         assert up.returncode == 0, up.stderr
         # each container claims an identity slot of the keys volume: six distinct ones
         _wait(lambda: len(comp.identities()) == UAVS, 300, f"{UAVS} identities claimed", comp)
@@ -307,7 +323,10 @@ def _composition() -> Iterator[dict[str, Any]]:
         stop = comp.compose("stop", "ground", "world", timeout=120)
         assert stop.returncode == 0, stop.stderr
         ground = _summary(comp.logs("ground"))
-        yield {"agents": agents, "ground": ground, "cut_s": cut_s}
+        asked = _run(["docker", "exec", comp.container("scheduler"), "python", "-c", _TASKS])
+        assert asked.returncode == 0, asked.stderr
+        cluster = json.loads(asked.stdout)
+        yield {"agents": agents, "ground": ground, "cut_s": cut_s, "cluster": cluster}
     finally:
         comp.down()
 
@@ -362,3 +381,15 @@ def test_the_apt_mirror_comes_from_the_machines_sources(tmp_path: Path) -> None:
         "http://mirror.example/debian", "http://other.example/debian"
     ]  # fmt: skip
     assert mirrors("trixie", tmp_path) == []
+
+
+@docker
+def test_the_ground_ran_its_model_on_the_cluster_profile(composition: dict[str, Any]) -> None:
+    """``--profile cluster --scale worker=2``: the ground's database members and its
+    calibration's model runs were the Dask workers' tasks."""
+    cluster = composition["cluster"]
+    print(f"the scheduler's workers and tasks: {cluster}")
+    assert cluster["workers"] == WORKERS
+    tasks = cluster["tasks"]
+    assert tasks.get("run_member", 0) >= 40 + 10  # the ground's 40 members and 10 hold-out
+    assert tasks.get("fields_at", 0) > 0  # Dask strips the leading underscore of _fields_at

@@ -484,5 +484,6 @@ def test_docs_list_every_environment_variable() -> None:
     from swarm.bus.config import ENV
 
     table = (Path(__file__).resolve().parents[2] / "docs" / "cli.md").read_text()
-    for name in (*ENV, *AGENT_ENV, "FLOODSWARM_MISSION", "FLOODSWARM_OPERATOR_TOKEN"):
+    for name in (*ENV, *AGENT_ENV, "FLOODSWARM_MISSION", "FLOODSWARM_OPERATOR_TOKEN",
+                 "FLOODSWARM_SCHEDULER"):  # fmt: skip
         assert f"| `{name}` |" in table, f"docs/cli.md does not list {name}"
