@@ -1,7 +1,7 @@
 # floodswarm: a whole mission as containers (docs/compose.md).
 #
 #   docker compose up --build --scale uav=6      # Compose v2
-#   docker-compose up --build --scale uav=6      # Debian's Compose v1 (1.27 or later)
+#   docker-compose up --build --scale uav=6      # Debian's Compose v1 (1.29 or later)
 #
 # Where no image registry is reachable, build the image first with docker/build-local.sh
 # (a Debian base from Debian's packages, the project from a wheelhouse), then `up` without

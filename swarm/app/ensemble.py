@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -58,6 +59,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         " (default 4)",
     )  # fmt: skip
     p.add_argument(
+        "--scratch-dir", metavar="DIR", default=None,
+        help="where members past --memory-gb go (default: $TMPDIR or /tmp; removed after)",
+    )  # fmt: skip
+    p.add_argument(
         "--keep-members", metavar="DIR", default=None,
         help="write the members' outputs to DIR/train.h5 and DIR/holdout.h5 and keep them",
     )  # fmt: skip
@@ -85,10 +90,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             raise InputError(f"--draft must be > 0, got {args.draft}")
         if args.margin < 0:
             raise InputError(f"--margin must be >= 0, got {args.margin}")
-        if not args.quantum_mm > 0:
-            raise InputError(f"--quantum-mm must be > 0, got {args.quantum_mm}")
-    if not args.memory_gb > 0:
-        raise InputError(f"--memory-gb must be > 0, got {args.memory_gb}")
+        if not (math.isfinite(args.quantum_mm) and args.quantum_mm > 0):
+            raise InputError(f"--quantum-mm must be > 0 and finite, got {args.quantum_mm}")
+    if not (math.isfinite(args.memory_gb) and args.memory_gb > 0):
+        raise InputError(f"--memory-gb must be > 0 and finite, got {args.memory_gb}")
+    if args.scratch_dir is not None and not Path(args.scratch_dir).is_dir():
+        raise InputError(f"--scratch-dir {args.scratch_dir}: not a folder")
     scenario = load_scenario(args.scenario)
     if args.processes < 0:
         raise InputError(f"--processes must be >= 0, got {args.processes}")
@@ -116,6 +123,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             quanta={v: args.quantum_mm / 1000 for v in ("vx", "vy", "depth")},
             memory_limit_bytes=int(args.memory_gb * 2**30),
             keep_members=args.keep_members,
+            scratch_dir=args.scratch_dir,
         )
     out = rep.as_json()
     out["executor"] = (

@@ -25,6 +25,7 @@ import numpy as np
 import numpy.typing as npt
 from tqdm import tqdm
 
+from swarm.errors import InputError
 from swarm.pce.expansion import HoldoutError, _as_xi, _design, _ratio, fit_pce, multi_indices
 from swarm.pce.members import BLOCK_CELLS, MemberStore
 from swarm.pce.reduced import ReductionScore, quantise, reduction_sums
@@ -85,7 +86,12 @@ def fit_blocks(
     member; ``xi`` and ``xi_test`` their standard-normal coordinates.
     """
     x = _as_xi(xi)
+    _check_store(train, x.shape[0], "train")
     shape = train.shapes["vx"]
+    if test is not None:
+        if xi_test is None:
+            raise InputError("fit_blocks: a test store needs its xi_test")
+        _check_store(test, _as_xi(xi_test, x.shape[1]).shape[0], "test", shape)
     t, cells = shape[0], train.cells("vx")
     indices = multi_indices(x.shape[1], order)
     p1 = indices.shape[0]
@@ -131,6 +137,22 @@ def fit_blocks(
         out, indices, holdout, overall, wet, edge, per_step,
         {v: m.reshape(shape) for v, m in maps.items()}, water_out,
     )  # fmt: skip
+
+
+def _check_store(
+    store: MemberStore, rows: int, name: str, shape: tuple[int, ...] | None = None
+) -> None:
+    """``store`` holds ``rows`` members of vx, vy and depth (of ``shape`` if given)."""
+    missing = [v for v in VARS if v not in store.shapes]
+    if missing:
+        raise InputError(f"{name}: the members have no {', '.join(missing)}")
+    if store.n != rows:
+        raise InputError(f"{name}: {store.n} members but {rows} rows of xi")
+    for v in VARS:
+        if store.shapes[v] != (shape or store.shapes["vx"]):
+            raise InputError(
+                f"{name}: {v} of shape {store.shapes[v]}, expected {shape or store.shapes['vx']}"
+            )
 
 
 def _score_block(
@@ -180,6 +202,10 @@ def score_reduction_blocks(
     p1 = indices.shape[0]
     psi = _design(_as_xi(xi_test, indices.shape[1]), indices)
     t = water.shape[0]
+    _check_store(test, psi.shape[0], "test", tuple(water.shape))
+    for v in quanta:
+        if coef[v].shape != (p1, *water.shape):
+            raise InputError(f"coef[{v!r}]: shape {coef[v].shape}, expected {(p1, *water.shape)}")
     flat_water = water.reshape(t, -1)
     sums = {v: np.zeros(3) for v in quanta}
     for a, b in test.blocks(block_cells):

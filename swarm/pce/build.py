@@ -165,8 +165,10 @@ def build_database(
     with ExitStack() as stack:
         store = partial(MemberStore, limit_bytes=memory_limit_bytes, scratch_dir=scratch_dir)
         kept = None if keep_members is None else Path(keep_members)
-        if kept is not None:
+        if kept is not None:  # a new pair: no hold-out file of another build beside it
             kept.mkdir(parents=True, exist_ok=True)
+            for name in ("train.h5", "holdout.h5"):
+                (kept / name).unlink(missing_ok=True)
         train = stack.enter_context(store(members, keep=kept and kept / "train.h5"))
         train.set_meta(xi=xi, params=params)
         test = None

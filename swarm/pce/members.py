@@ -91,18 +91,24 @@ class MemberStore:
             f = h5py.File(path, "r")
         except OSError as exc:
             raise InputError(f"{path}: not a members file ({exc})") from exc
-        fmt = f.attrs.get("format")
-        if fmt != MEMBERS_FORMAT:
+        try:
+            fmt = f.attrs.get("format")
+            if fmt != MEMBERS_FORMAT:
+                raise InputError(f"{path}: not a members file (format {fmt!r})")
+            if "complete" not in f.attrs:
+                raise InputError(f"{path}: written by a build that did not finish")
+            names = [k for k in f if k != "meta"]
+            if not names:
+                raise InputError(f"{path}: a members file without members")
+            store = cls(int(f[names[0]].shape[0]), keep=path)
+            store.shapes = {k: tuple(int(x) for x in f[k].attrs["shape"]) for k in names}
+            store.meta = {k: np.asarray(v) for k, v in f.get("meta", {}).items()}
+            store._have[:] = np.asarray(f.attrs["complete"], dtype=bool)
+        except BaseException:
             f.close()
-            raise InputError(f"{path}: not a members file (format {fmt!r})")
-        names = [k for k in f if k != "meta"]
-        n = int(f[names[0]].shape[0])
-        store = cls(n, keep=path)
+            raise
         store._file = f
         store.path = Path(path)
-        store.shapes = {k: tuple(int(x) for x in f[k].attrs["shape"]) for k in names}
-        store.meta = {k: np.asarray(v) for k, v in f.get("meta", {}).items()}
-        store._have[:] = np.asarray(f.attrs["complete"], dtype=bool)
         return store
 
     def set_meta(self, **arrays: npt.ArrayLike) -> None:
@@ -194,16 +200,19 @@ class MemberStore:
 
     def close(self) -> None:
         """Drop the members; remove the scratch file."""
-        if self._file is not None:
-            if self.keep is not None and self._file.mode != "r":
-                self._file.attrs["complete"] = self._have
+        f, self._file, self._mem = self._file, None, {}
+        try:
+            if f is not None and self.keep is not None and f.mode != "r":
                 for k, v in self.meta.items():
-                    self._file.create_dataset(f"meta/{k}", data=v)
-            self._file.close()
-            self._file = None
-        if self.path is not None and self.keep is None:
-            self.path.unlink(missing_ok=True)
-        self._mem = {}
+                    f.create_dataset(f"meta/{k}", data=v)
+                f.attrs["complete"] = self._have  # last: a file without it did not finish
+        finally:
+            try:
+                if f is not None:
+                    f.close()
+            finally:
+                if self.path is not None and self.keep is None:
+                    self.path.unlink(missing_ok=True)
 
     def __enter__(self) -> MemberStore:
         return self

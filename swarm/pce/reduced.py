@@ -132,8 +132,8 @@ class ReducedDatabase:
                 raise InputError(f"q: unknown variable {var!r}")
             if q.shape != (p1, m):
                 raise InputError(f"q[{var!r}]: expected shape ({p1}, {m}), got {q.shape}")
-            if not self.quanta.get(var, 0.0) > 0:
-                raise InputError(f"quanta[{var!r}] must be > 0")
+            if not (self.quanta.get(var, 0.0) > 0 and np.isfinite(self.quanta[var])):
+                raise InputError(f"quanta[{var!r}] must be > 0 and finite")
         for var, e in self.error_maps.items():
             if var not in self.q or np.asarray(e).shape != (m,):
                 raise InputError(f"error_maps[{var!r}]: expected shape ({m},) of a stored variable")
@@ -181,8 +181,8 @@ class ReducedDatabase:
         maps: dict[str, npt.NDArray[np.float32]] = {}
         for var, c in db.coef.items():
             step = float(quanta.get(var, 0.0))
-            if not step > 0:
-                raise InputError(f"quanta[{var!r}] must be > 0, got {quanta.get(var)}")
+            if not (step > 0 and np.isfinite(step)):
+                raise InputError(f"quanta[{var!r}] must be > 0 and finite, got {quanta.get(var)}")
             r = quantise(np.asarray(c).reshape(p1, t, -1)[:, flat], step)  # masked first
             top = np.abs(r).max(initial=0.0)
             if not np.isfinite(top) or top > np.iinfo(np.int32).max:

@@ -174,7 +174,8 @@ def test_kept_members_refit_to_the_same_database(small: Path, tmp_path: Path) ->
 
 
 def test_ground_ensemble_refuses_bad_sizes(small: Path, tmp_path: Path) -> None:
-    for flag, value in (("--memory-gb", "0"), ("--quantum-mm", "-1")):
+    for flag, value in (("--memory-gb", "0"), ("--memory-gb", "inf"), ("--quantum-mm", "-1"),
+                        ("--quantum-mm", "inf")):  # fmt: skip
         proc = subprocess.run(
             [sys.executable, "-m", "swarm.cli", "ground", "ensemble", "--scenario", str(small),
              "--members", "6", "--out", str(tmp_path / "db.h5"), "--reduced",
@@ -182,5 +183,5 @@ def test_ground_ensemble_refuses_bad_sizes(small: Path, tmp_path: Path) -> None:
             capture_output=True, text=True, timeout=60, check=False,
         )  # fmt: skip
         assert proc.returncode == 2, proc.stderr
-        assert proc.stderr.startswith(f"swarm: error: {flag} must be > 0")
+        assert proc.stderr.startswith(f"swarm: error: {flag} must be > 0 and finite")
         assert "Traceback" not in proc.stderr

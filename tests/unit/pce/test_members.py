@@ -85,3 +85,39 @@ def test_open_refuses_what_is_not_a_members_file(tmp_path: Path) -> None:
     (tmp_path / "junk.h5").write_bytes(b"not hdf5")
     with pytest.raises(InputError, match="not a members file"):
         MemberStore.open(tmp_path / "junk.h5")
+
+
+def _fails_at_three(x: np.ndarray) -> dict[str, np.ndarray]:
+    if x[0] == 3:
+        raise RuntimeError("the model failed")
+    return _member(int(x[0]))
+
+
+def test_a_failing_ensemble_leaves_no_scratch_file(tmp_path: Path) -> None:
+    from concurrent.futures import ThreadPoolExecutor
+
+    from swarm.pce.ensemble import stream_ensemble
+    from swarm.pce.errors import PCEError
+
+    params = np.arange(N, dtype=float)[:, None]
+    with ThreadPoolExecutor(1) as pool, pytest.raises(PCEError, match="member 3"):
+        with MemberStore(N, limit_bytes=100, scratch_dir=tmp_path) as s:
+            stream_ensemble(_fails_at_three, params, s.put, executor=pool, progress=False)
+    assert s.on_disk is False and list(tmp_path.iterdir()) == []
+
+
+def test_an_unfinished_kept_file_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "train.h5"
+    s = MemberStore(N, keep=path)
+    s.put(0, _member(0))
+    s._file.flush()  # as a killed build leaves it: members written, never closed
+    with pytest.raises(InputError, match="did not finish"):
+        MemberStore.open(path)
+    s.close()
+    back = MemberStore.open(path)  # closed: complete says which members it has
+    try:
+        assert not back.complete
+        with pytest.raises(InputError, match="not stored"):
+            back.block("vx", 0, 1)
+    finally:
+        back.close()
