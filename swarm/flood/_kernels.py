@@ -19,6 +19,12 @@ are scaled so that they cannot take out more water than the cell holds plus
 what falls on it in the step; the scaled flux is the one both neighbours see,
 so mass is conserved exactly (to round-off).
 
+Froude limit (optional, ``froude_max`` > 0): the local-inertial scheme is not
+stable for supercritical flow (de Almeida and Bates 2013), which steep terrain
+at 30 m makes: on the whole Big Tujunga catchment it let cell velocities reach
+thousands of m/s. As LISFLOOD-FP's Froude limiter does, each face's new
+discharge is clipped to ``froude_max h_f sqrt(g h_f)``.
+
 Boundaries per side: 0 = closed (no flux), 1 = free outflow (normal-depth flux
 ``h^(5/3) sqrt(S) / n`` outwards, S = max(outward bed slope, S_min)), 2 = free
 overfall (the flux of the Riemann problem between the edge cell and dry ground
@@ -150,6 +156,7 @@ def simulate(
     theta: float,
     alpha: float,
     dt_max: float,
+    froude_max: float,
     out_times: np.ndarray,
     depth_out: np.ndarray,
     vx_out: np.ndarray,
@@ -160,6 +167,8 @@ def simulate(
 
     ``rain_factor``: (ny, nx) multiplier of the clouds' rain per cell (ones for none),
     applied once each time the rain field is computed.
+    ``froude_max``: when > 0, every face's discharge is limited to that Froude number,
+    ``|q| <= froude_max h_f sqrt(g h_f)`` (0: no limit).
     ``bc``: (4,) int codes of the west, east, north (row 0), south sides.
     ``out_times``: (T,) increasing output times, s (the run ends at the last).
     ``depth_out``/``vx_out``/``vy_out``: (T, ny, nx) outputs at those times
@@ -242,6 +251,9 @@ def simulate(
                 # num / (1 + g dt n^2 |q| / hf^(7/3)), with one division
                 h73 = hf * hf * (c13 if c13 >= 0.0 else fast_cbrt(hf))
                 qn = num * h73 / (h73 + gdt * nf * nf * abs(qx[i, j]))
+                if froude_max > 0.0:
+                    qcap = froude_max * hf * np.sqrt(G * hf)
+                    qn = min(max(qn, -qcap), qcap)
                 qxn[i, j] = qn
                 if abs(qn) > vmax_new * hf:
                     vmax_new = abs(qn) / hf
@@ -268,6 +280,9 @@ def simulate(
                 # num / (1 + g dt n^2 |q| / hf^(7/3)), with one division
                 h73 = hf * hf * (c13 if c13 >= 0.0 else fast_cbrt(hf))
                 qn = num * h73 / (h73 + gdt * nf * nf * abs(qy[i, j]))
+                if froude_max > 0.0:
+                    qcap = froude_max * hf * np.sqrt(G * hf)
+                    qn = min(max(qn, -qcap), qcap)
                 qyn[i, j] = qn
                 if abs(qn) > vmax_new * hf:
                     vmax_new = abs(qn) / hf

@@ -106,6 +106,10 @@ class FloodSetup:
         Fraction of the gravity-wave CFL limit used as the step.
     dt_max_s : float
         Largest step, s (dry start).
+    froude_max : float
+        When > 0, each face's discharge is limited to this Froude number (the
+        local-inertial scheme is unstable for supercritical flow on steep
+        terrain; :mod:`swarm.flood._kernels`). 0, the default: no limit.
     flood_threshold_m : float
         Depth above which a cell counts as flooded.
     rain_factor : ndarray (ny, nx), optional
@@ -135,6 +139,7 @@ class FloodSetup:
     theta: float = 1.0
     cfl: float = 0.7
     dt_max_s: float = 10.0
+    froude_max: float = 0.0
     flood_threshold_m: float = 0.01
     rain_factor: NDArray[np.float64] | None = None
 
@@ -181,6 +186,8 @@ class FloodSetup:
         unknown = set(self.boundary) - {"west", "east", "north", "south"}
         if unknown:
             raise InputError(f"unknown boundary side(s): {', '.join(sorted(unknown))}")
+        if not (np.isfinite(self.froude_max) and self.froude_max >= 0):
+            raise InputError(f"froude_max must be >= 0 (0: no limit), got {self.froude_max}")
         if not 0.0 < self.theta <= 1.0:
             raise InputError(f"theta must be in (0, 1], got {self.theta}")
         if self.h0 is not None and (np.asarray(self.h0) < 0).any():
@@ -303,6 +310,7 @@ def run_flood(setup: FloodSetup) -> FloodResult:
         float(setup.theta),
         float(setup.cfl),
         float(setup.dt_max_s),
+        float(setup.froude_max),
         times,
         depth,
         vx,

@@ -9,6 +9,7 @@ the SRTM Big Tujunga DEM, 30 m). A user scenario is a file with the same keys::
     duration_s = 1800          # simulated time, s
     output_dt_s = 90           # output / planning step dT, s
     sensing_start_s = 0        # flood time of the first drop (when the flood exists), s
+    froude_max = 0             # limit each face's flow to this Froude number (0: none)
     infiltration_mm_h = 0.0
 
     [terrain]                  # kind = "canyon" | "dem"
@@ -111,6 +112,7 @@ _TOP = {
     "priors",
     "flood_threshold_m",
     "sensing_start_s",
+    "froude_max",
 }
 _TERRAIN = {"kind", "nx", "ny", "length_x_m", "length_y_m", "path", "window", "bbox", "step"}
 _CLOUD = {"x_m", "y_m", "spread_m", "rate_mm_h", "vx_m_s", "vy_m_s"}
@@ -148,6 +150,8 @@ class Scenario:
     flood_threshold_m: float = 0.01
     manning_default: float = 0.03
     sensing_start_s: float = 0.0
+    #: the model's Froude limit (:class:`~swarm.flood.model.FloodSetup`); 0: none
+    froude_max: float = 0.0
 
     @property
     def sensing_first_step(self) -> int:
@@ -204,6 +208,7 @@ class Scenario:
             infiltration_mm_h=infil,
             flood_threshold_m=self.flood_threshold_m,
             rain_factor=self.rain_factor,
+            froude_max=self.froude_max,
         )
 
 
@@ -371,6 +376,7 @@ def parse_scenario(data: dict[str, Any], *, base: Path | None = None, source: st
         flood_threshold_m=_num(data, "flood_threshold_m", where, 0.01),
         manning_default=n0,
         sensing_start_s=_num(data, "sensing_start_s", where, 0.0),
+        froude_max=_num(data, "froude_max", where, 0.0),
     )
     sc.setup().check()
     n_start = sc.sensing_start_s / out_dt

@@ -216,6 +216,8 @@ def test_outputs_are_on_the_time_grid() -> None:
         ({"rain_factor": np.ones((10, 9))}, "rain_factor shape"),
         ({"rain_factor": np.full((10, 10), -0.5)}, "rain_factor must be finite and >= 0"),
         ({"rain_factor": np.full((10, 10), np.inf)}, "rain_factor must be finite and >= 0"),
+        ({"froude_max": -1.0}, "froude_max must be >= 0"),
+        ({"froude_max": np.nan}, "froude_max must be >= 0"),
     ],
 )
 def test_bad_setups_raise_input_error(change: dict[str, object], message: str) -> None:
@@ -288,3 +290,39 @@ def test_flood_map_feeds_the_coverage_planner() -> None:
     assert -120 < lon[0] < -116 and 33 < lat[0] < 36  # UTM 11N placement
     plan = plan_coverage(fm, k=5, seed=0)
     assert plan.continuous.coverage_pct >= plan.discrete.coverage_pct
+
+
+def _steep_plane(froude_max: float) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
+    """Heavy rain on a smooth plane of slope 0.3: supercritical sheet flow (Manning:
+    Fr = h^(1/6) sqrt(S) / (n sqrt(g)), about 5 at the outlet)."""
+    nx, dx, slope, n = 40, 10.0, 0.3, 0.012
+    z = np.tile(slope * (np.arange(nx) + 0.5) * dx, (3, 1))
+    r = run_flood(
+        FloodSetup(
+            z=z, dx=dx, dy=dx, manning=n, clouds=_uniform_rain(300.0), duration_s=1800,
+            output_dt_s=900, s_min=slope, froude_max=froude_max,
+            boundary={"west": "outflow", "east": "closed", "north": "closed", "south": "closed"},
+        )
+    )  # fmt: skip
+    return r.depth[-1, 1], r.vx[-1, 1], r.budget
+
+
+def test_the_froude_limit_keeps_a_steep_sheet_flow_at_most_critical() -> None:
+    h0, v0, _ = _steep_plane(0.0)
+    h1, v1, budget = _steep_plane(1.0)
+    wet = slice(1, 35)  # the interior (the outflow face is Manning's, not the limited one)
+    fr0 = np.abs(v0[wet]) / np.sqrt(9.81 * h0[wet])
+    fr1 = np.abs(v1[wet]) / np.sqrt(9.81 * h1[wet])
+    assert fr0.max() > 2.0  # without the limit the flow is supercritical
+    assert fr1.max() <= 1.0 + 0.05  # with it, at most critical (face vs centre depth: 5 %)
+    assert (h1[wet] > h0[wet]).all()  # slower flow, deeper sheet
+    assert abs(budget["mass_error"]) < 1e-9  # and the water is all there
+
+
+def test_no_froude_limit_is_the_default_and_a_limit_binds_only_above_it() -> None:
+    """A limit no face reaches changes nothing, to the bit."""
+    a = run_flood(_canyon_setup())
+    b = run_flood(_canyon_setup(froude_max=1e6))
+    assert FloodSetup.froude_max == 0.0
+    np.testing.assert_array_equal(a.depth, b.depth)
+    np.testing.assert_array_equal(a.vx, b.vx)
