@@ -59,6 +59,9 @@ def test_bundled_scenarios_load() -> None:
     assert full.terrain.shape == (643, 1197) and full.terrain.crs == "EPSG:32611"
     assert full.terrain.z.min() == 315 and full.terrain.z.max() == 2295
     assert full.duration_s == 3600.0 and full.sensing_start_s == 1800.0
+    # its mountain slopes need the Froude limit; the canyon and the crop run without one
+    assert full.froude_max == 1.0 and full.setup().froude_max == 1.0
+    assert c.froude_max == 0.0 and b.froude_max == 0.0
 
 
 def test_user_file_with_zones_and_parameters(tmp_path: Path) -> None:
@@ -86,6 +89,8 @@ def test_user_file_with_zones_and_parameters(tmp_path: Path) -> None:
         ("std_rel = 0.15", "std_rel = 0.0", "std must be > 0"),
         ("rain_rate = {", "wind = {", "priors.wind: unknown parameter"),
         ("value = 0.08", "value = -0.08", "value must be > 0"),
+        ('name = "mine"', 'name = "mine"\nfroude_max = -1', "froude_max must be >= 0"),
+        ('name = "mine"', 'name = "mine"\nfroude_max = "yes"', "froude_max must be a number"),
     ],
 )
 def test_bad_scenarios_name_the_problem(tmp_path: Path, old: str, new: str, message: str) -> None:
