@@ -29,7 +29,11 @@ from collections.abc import Iterator
 from pathlib import Path
 
 SPIN = "while True: pass"
-RESULT = re.compile(r"^(PASSED|FAILED|ERROR|SKIPPED)\s+(?:\[\d+\]\s+)?(\S+?)(?::\s|$|\s)")
+# a test id has a path or a "::" (a captured log line, "ERROR    agents.agent:agent.py:621 ...",
+# names a logger instead)
+RESULT = re.compile(
+    r"^(PASSED|FAILED|ERROR|SKIPPED)\s+(?:\[\d+\]\s+)?(\S*(?:/|::)\S*?)(?::\s|$|\s)"
+)
 
 
 @contextlib.contextmanager
