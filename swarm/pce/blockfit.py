@@ -6,7 +6,8 @@ members (:class:`swarm.pce.members.MemberStore`, in memory or on disk) one
 block of cells at a time and adds the sums up. Its memory is the coefficients
 (float32, the database itself) and one block of every member, whatever the
 ensemble's size: the whole Big Tujunga catchment (769,671 cells, 40 steps,
-order 2) fits in 6 GB where the stacked ensemble would take 37.
+order 2: 5.5 GB of coefficients) built in 12.1 GB resident (docs/scale.md), where the
+stacked ensemble alone would take 37 GB.
 
 The scores are those of the hold-out members (relative L2 errors, as
 :func:`swarm.pce.expansion.holdout_error` defines them): over all cells, over
