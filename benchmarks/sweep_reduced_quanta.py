@@ -22,7 +22,6 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -41,14 +40,6 @@ def _quanta(text: str) -> dict[str, float]:
     return dict(zip(("vx", "vy", "depth"), parts, strict=True))
 
 
-def _water(train: Any, draft: float) -> np.ndarray:
-    t = train.shapes["depth"][0]
-    water = np.zeros((t, train.cells("depth")), dtype=bool)
-    for a, b in train.blocks():
-        water[:, a:b] = (train.block("depth", a, b) >= draft).any(axis=0)
-    return water.reshape(train.shapes["depth"])
-
-
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--database", required=True, help="the dense database (HDF5)")
@@ -60,7 +51,7 @@ def main() -> int:
     p.add_argument("--json", action="store_true")
     a = p.parse_args()
 
-    from swarm.pce.blockfit import score_reduction_blocks
+    from swarm.pce.blockfit import drifter_water_of, score_reduction_blocks
     from swarm.pce.database import read_database
     from swarm.pce.members import MemberStore
     from swarm.pce.reduced import ReducedDatabase, grow_water, write_reduced
@@ -71,7 +62,7 @@ def main() -> int:
     train = MemberStore.open(Path(a.members) / "train.h5")
     test = MemberStore.open(Path(a.members) / "holdout.h5")
     try:
-        water = grow_water(_water(train, a.draft), a.margin)
+        water = grow_water(drifter_water_of(train, a.draft), a.margin)
         t_read = time.perf_counter() - t0
         out = Path(a.out_dir)
         out.mkdir(parents=True, exist_ok=True)

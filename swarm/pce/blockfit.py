@@ -32,7 +32,7 @@ from swarm.pce.members import BLOCK_CELLS, MemberStore
 from swarm.pce.reduced import ReductionScore, quantise, reduction_sums
 from swarm.pce.sampling import Prior
 
-__all__ = ["BlockFit", "fit_blocks", "score_reduction_blocks"]
+__all__ = ["BlockFit", "drifter_water_of", "fit_blocks", "score_reduction_blocks"]
 
 VARS = ("vx", "vy", "depth")
 
@@ -105,7 +105,7 @@ def fit_blocks(
     blocks = list(train.blocks(block_cells))
     for a, b in tqdm(blocks, desc="fit", unit="block", disable=not progress or len(blocks) < 2):
         ys = {v: train.block(v, a, b) for v in VARS}
-        water[:, a:b] = (ys["depth"] >= draft_m).any(axis=0)
+        water[:, a:b] = _drifter_water(ys["depth"], draft_m)
         fitted = {v: fit_pce(x, ys[v], order, transform=priors).coef for v in VARS}
         for v in VARS:
             coef[v][:, :, a:b] = fitted[v]
@@ -138,6 +138,23 @@ def fit_blocks(
         out, indices, holdout, overall, wet, edge, per_step,
         {v: m.reshape(shape) for v, m in maps.items()}, water_out,
     )  # fmt: skip
+
+
+def _drifter_water(depth: npt.NDArray[np.float64], draft_m: float) -> npt.NDArray[np.bool_]:
+    """(T, C): where some member of the block ``depth`` (n, T, C) has ``draft_m`` of water."""
+    return np.asarray((depth >= draft_m).any(axis=0))
+
+
+def drifter_water_of(
+    store: MemberStore, draft_m: float, *, block_cells: int = BLOCK_CELLS
+) -> npt.NDArray[np.bool_]:
+    """(T, ...): the drifter water of a store's members (the :attr:`BlockFit.water` of a
+    fit of them), read a block at a time, for a reduction of an already fitted database."""
+    shape = store.shapes["depth"]
+    water = np.zeros((shape[0], store.cells("depth")), dtype=bool)
+    for a, b in store.blocks(block_cells):
+        water[:, a:b] = _drifter_water(store.block("depth", a, b), draft_m)
+    return water.reshape(shape)
 
 
 def _check_store(
